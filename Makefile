@@ -1,0 +1,32 @@
+# Two entry points that do all set-up on a fresh machine:
+#   make bench  - the main job: the benchmark on shipped defaults
+#   make test   - the test suite (ruff, mypy, pytest)
+PY ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: bench test lint install clean
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	# torch first, pinned: the CPU build on this machine's disk (a range would fetch a CUDA build)
+	$(BIN)/pip install -q torch==2.13.0
+	$(BIN)/pip install -q -e ".[sb3,highway,bench,dev]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_env.py
+
+lint: $(STAMP)
+	$(BIN)/ruff check agv_env controllers train tests benchmarks
+	$(BIN)/mypy
+
+test: $(STAMP) lint
+	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -q
+
+clean:
+	rm -rf $(VENV) build *.egg-info

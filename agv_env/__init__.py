@@ -1,0 +1,57 @@
+"""agv-env: Gymnasium environments of an autonomous ground vehicle tracking a reference.
+
+Importing the package registers the ids below (idempotently), so ``gym.make("agv_env/...")``
+and ``gym.make("agv_env:agv_env/...")`` both work.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from agv_env._layout import INFO_FIELDS, OBS_FIELDS, OBS_INDEX, REWARD_TERMS
+from agv_env.core import ACTION_MODES, TYRE_MODELS, default_config
+from agv_env.dynamics import error_model
+from agv_env.params import MotorParams, VehicleParams
+from agv_env.references import SCENARIOS
+
+__version__ = "0.1.0"
+
+_ENTRY = "agv_env.envs.tracking:TrackingEnv"
+_VECTOR_ENTRY = "agv_env.envs.tracking:TrackingVectorEnv"
+MAX_EPISODE_STEPS = 2000  # 20 s at the default 100 Hz
+
+#: id -> default keyword arguments
+ENV_IDS: dict[str, dict[str, str]] = {
+    "agv_env/Tracking-v0": {},
+    "agv_env/SineHeading-v0": {"scenario": "sine_heading"},
+    "agv_env/ConstantHeading-v0": {"scenario": "constant_heading"},
+    "agv_env/Circle-v0": {"scenario": "circle"},
+    "agv_env/DoubleLaneChange-v0": {"scenario": "double_lane_change"},
+    "agv_env/FigureEight-v0": {"scenario": "figure_eight"},
+}
+
+
+def _register() -> None:
+    for env_id, kwargs in ENV_IDS.items():
+        if env_id in gym.registry:
+            continue
+        gym.register(id=env_id, entry_point=_ENTRY, vector_entry_point=_VECTOR_ENTRY,
+                     max_episode_steps=MAX_EPISODE_STEPS, kwargs=dict(kwargs))
+
+
+_register()
+
+__all__ = [
+    "ACTION_MODES",
+    "ENV_IDS",
+    "INFO_FIELDS",
+    "OBS_FIELDS",
+    "OBS_INDEX",
+    "REWARD_TERMS",
+    "SCENARIOS",
+    "TYRE_MODELS",
+    "MotorParams",
+    "VehicleParams",
+    "default_config",
+    "error_model",
+]

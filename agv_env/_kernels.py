@@ -1,0 +1,419 @@
+"""Compiled batched kernels: physics substeps, reference projection, observation and reward.
+
+Every function here is written once as plain Python on scalars and arrays and compiled by numba
+twice: serial (``step_serial``, the single env) and with ``prange`` over vehicles
+(``step_parallel``, the vector envs). With ``NUMBA_DISABLE_JIT=1`` the same source runs in the
+interpreter; the tests use that as the plain reference implementation of the fast path.
+
+No ``fastmath``: speed must not change results.
+"""
+
+from __future__ import annotations
+
+import math
+import types
+
+from numba import njit, prange
+
+from agv_env.params import GRAVITY
+from agv_env._layout import (
+    C_CORRIDOR, C_DTCTRL, C_DTREF, C_DTSIM, C_HSTEPS, C_MODE, C_NSUB, C_TIMING, C_TYRE,
+    C_W_ALIVE, C_W_EFFORT, C_W_HEAD, C_W_LAT, C_W_RATE, C_W_SPEED, C_WINDOW,
+    C_HI, C_LO, C_PREVIEW, MODE_IDEAL, MODE_SETPOINT, N_INFO, N_PREVIEW, N_REWARD, N_STATE,
+    P_AMAX, P_CF, P_CR, P_CRR, P_DAD, P_DBD, P_DED, P_DI, P_DKB, P_DMAX, P_DN, P_DR, P_DV,
+    P_IZ, P_KAERO, P_KD, P_KP, P_LF, P_LR, P_M, P_MU, P_RW, P_SAD, P_SBD, P_SI, P_SN, P_SV,
+    R_KAPPA, R_PSI, R_PSID, R_PSIDD, R_V, R_VD, R_X, R_Y,
+    S_A0, S_A1, S_DELTA, S_DI, S_DRATE, S_DW, S_IDX, S_K, S_PSI, S_R, S_SI, S_STH, S_SW,
+    S_UD, S_US, S_VX, S_VY, S_X, S_Y, TIMING_TIME, TYRE_LINEAR, TYRE_SATURATED,
+)
+
+V_KIN_LOW = 0.5  # below this speed the bicycle is purely kinematic [m/s]
+V_KIN_HIGH = 1.5  # above this speed it is purely dynamic [m/s]
+TAU_KIN = 0.05  # relaxation of (vy, r) to their kinematic values at low speed [s]
+V_ROLL = 0.1  # speed scale that smooths the sign of rolling resistance near standstill [m/s]
+
+_jit = njit(cache=True, nogil=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# Actuator loops: one implementation, used by action_mode="setpoint" and by the scripted
+# controllers' inner loop in voltage mode.
+# ---------------------------------------------------------------------------------------------
+@_jit
+def steer_servo_voltage(kp, kd, vmax, delta_cmd, delta, delta_rate):  # type: ignore[no-untyped-def]
+    """PD position servo on the road-wheel angle -> steering motor voltage, clipped to +-Vmax."""
+    u = kp * (delta_cmd - delta) - kd * delta_rate
+    return min(max(u, -vmax), vmax)
+
+
+@_jit
+def drive_current_voltage(resistance, kb, gear, wheel_radius, vmax, torque_cmd, speed):  # type: ignore[no-untyped-def]
+    """Current loop by inverse model: the voltage whose steady-state current gives the torque.
+
+    u = R i* + kb w with i* = T*/kb and w = vx N / r_w (back-EMF feedforward); clipped to +-Vmax.
+    """
+    u = resistance * torque_cmd / kb + kb * speed * gear / wheel_radius
+    return min(max(u, -vmax), vmax)
+
+
+# ---------------------------------------------------------------------------------------------
+# Vehicle body: dynamic bicycle with a kinematic blend at low speed (DESIGN sec. 3.2)
+# ---------------------------------------------------------------------------------------------
+@_jit
+def body_derivatives(p, tyre, psi, vy, r, delta, vx):  # type: ignore[no-untyped-def]
+    """Time derivatives (X', Y', psi', vy', r') of the body-frame bicycle for one vehicle."""
+    m, iz, lf, lr = p[P_M], p[P_IZ], p[P_LF], p[P_LR]
+    wheelbase = lf + lr
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    tan_d = math.tan(delta)
+    # kinematic bicycle (eq. 3.4 with cos(beta) = Rbar/R, Rbar = L/tan(delta))
+    vy_k = vx * lr * tan_d / wheelbase
+    r_k = vx * tan_d / wheelbase
+    w = min(max((vx - V_KIN_LOW) / (V_KIN_HIGH - V_KIN_LOW), 0.0), 1.0)
+    if w > 0.0:
+        vxe = max(vx, V_KIN_LOW)
+        if tyre == TYRE_LINEAR:  # thesis eqs. 3.21-3.22
+            slip_f = (vy + lf * r) / vxe
+            slip_r = (vy - lr * r) / vxe
+        else:  # eqs. 3.19-3.20
+            slip_f = math.atan2(vy + lf * r, vxe)
+            slip_r = math.atan2(vy - lr * r, vxe)
+        fyf = 2.0 * p[P_CF] * (delta - slip_f)  # eq. 3.15, two tyres per axle
+        fyr = -2.0 * p[P_CR] * slip_r  # eq. 3.16
+        if tyre == TYRE_SATURATED:
+            fzf = p[P_MU] * m * GRAVITY * lr / wheelbase
+            fzr = p[P_MU] * m * GRAVITY * lf / wheelbase
+            fyf = min(max(fyf, -fzf), fzf)
+            fyr = min(max(fyr, -fzr), fzr)
+        dvy_d = (fyf + fyr) / m - vx * r  # eq. 3.13
+        dr_d = (lf * fyf - lr * fyr) / iz  # eq. 3.14
+    else:
+        dvy_d = 0.0
+        dr_d = 0.0
+    # pose kinematics, blending the body velocity of the two models
+    vy_b = w * vy + (1.0 - w) * vy_k
+    r_b = w * r + (1.0 - w) * r_k
+    dx = vx * cpsi - vy_b * spsi
+    dy = vx * spsi + vy_b * cpsi
+    dvy = w * dvy_d + (1.0 - w) * (vy_k - vy) / TAU_KIN
+    dr = w * dr_d + (1.0 - w) * (r_k - r) / TAU_KIN
+    return dx, dy, r_b, dvy, dr
+
+
+@_jit
+def body_rk4(p, tyre, dt, s, delta0, delta1, vx0, vx1):  # type: ignore[no-untyped-def]
+    """One classical RK4 step of the body states in row ``s``.
+
+    The actuator outputs delta and vx move linearly from (delta0, vx0) to (delta1, vx1) over the
+    step (the motors were advanced exactly first), which keeps the coupling second-order
+    accurate instead of the first order of holding them.
+    """
+    x, y, psi, vy, r = s[S_X], s[S_Y], s[S_PSI], s[S_VY], s[S_R]
+    dm = 0.5 * (delta0 + delta1)
+    vm = 0.5 * (vx0 + vx1)
+    k1 = body_derivatives(p, tyre, psi, vy, r, delta0, vx0)
+    h = 0.5 * dt
+    k2 = body_derivatives(p, tyre, psi + h * k1[2], vy + h * k1[3], r + h * k1[4], dm, vm)
+    k3 = body_derivatives(p, tyre, psi + h * k2[2], vy + h * k2[3], r + h * k2[4], dm, vm)
+    k4 = body_derivatives(p, tyre, psi + dt * k3[2], vy + dt * k3[3], r + dt * k3[4], delta1, vx1)
+    c = dt / 6.0
+    s[S_X] = x + c * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+    s[S_Y] = y + c * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+    s[S_PSI] = psi + c * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+    s[S_VY] = vy + c * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+    s[S_R] = r + c * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
+
+
+# ---------------------------------------------------------------------------------------------
+# DC motors: exact zero-order-hold discretization of the linear parts (eqs. 3.41-3.44), then the
+# driver's current limit and the mechanical stops.
+# ---------------------------------------------------------------------------------------------
+@_jit
+def steering_motor_substep(p, s, u):  # type: ignore[no-untyped-def]
+    i, w, th = s[S_SI], s[S_SW], s[S_STH]
+    a = P_SAD
+    b = P_SBD
+    i_n = p[a] * i + p[a + 1] * w + p[a + 2] * th + p[b] * u
+    w_n = p[a + 3] * i + p[a + 4] * w + p[a + 5] * th + p[b + 1] * u
+    th_n = p[a + 6] * i + p[a + 7] * w + p[a + 8] * th + p[b + 2] * u
+    imax = p[P_SI]
+    i_n = min(max(i_n, -imax), imax)
+    th_max = p[P_DMAX] * p[P_SN]
+    if th_n > th_max:  # inelastic stop
+        th_n = th_max
+        w_n = min(w_n, 0.0)
+    elif th_n < -th_max:
+        th_n = -th_max
+        w_n = max(w_n, 0.0)
+    s[S_SI], s[S_SW], s[S_STH] = i_n, w_n, th_n
+
+
+@_jit
+def drive_load_torque(p, vx):  # type: ignore[no-untyped-def]
+    """Rolling resistance plus aerodynamic drag, reflected to the drive rotor [N m]."""
+    force = p[P_CRR] * p[P_M] * GRAVITY * math.tanh(vx / V_ROLL) + p[P_KAERO] * vx * abs(vx)
+    return force * p[P_RW] / p[P_DN]
+
+
+@_jit
+def drive_motor_substep(p, s, u):  # type: ignore[no-untyped-def]
+    i, w = s[S_DI], s[S_DW]
+    load = drive_load_torque(p, s[S_VX])
+    a, b, e = P_DAD, P_DBD, P_DED
+    i_n = p[a] * i + p[a + 1] * w + p[b] * u + p[e] * load
+    w_n = p[a + 2] * i + p[a + 3] * w + p[b + 1] * u + p[e + 1] * load
+    imax = p[P_DI]
+    s[S_DI] = min(max(i_n, -imax), imax)
+    s[S_DW] = w_n
+
+
+# ---------------------------------------------------------------------------------------------
+# Reference lookup and projection (DESIGN sec. 4)
+# ---------------------------------------------------------------------------------------------
+@_jit
+def ref_interp(ref, f, col):  # type: ignore[no-untyped-def]
+    """Linear interpolation of column ``col`` at fractional index ``f`` (clamped to the table)."""
+    last = ref.shape[0] - 1
+    if f <= 0.0:
+        return ref[0, col]
+    if f >= last:
+        return ref[last, col]
+    j = int(f)
+    a = f - j
+    return ref[j, col] + a * (ref[j + 1, col] - ref[j, col])
+
+
+@_jit
+def project(ref, x, y, start, window):  # type: ignore[no-untyped-def]
+    """Fractional index of the point of the polyline nearest to (x, y), by a local search.
+
+    Walks from ``start`` downhill in squared distance (at most ``window`` samples either way),
+    then projects onto the two segments around the best sample. Local, so loops and crossings
+    of the path keep their continuity.
+    """
+    last = ref.shape[0] - 1
+    j = min(max(int(start), 0), last)
+    d = (ref[j, R_X] - x) ** 2 + (ref[j, R_Y] - y) ** 2
+    moved = 0
+    while j < last and moved < window:
+        dn = (ref[j + 1, R_X] - x) ** 2 + (ref[j + 1, R_Y] - y) ** 2
+        if dn >= d:
+            break
+        j += 1
+        d = dn
+        moved += 1
+    if moved == 0:
+        while j > 0 and moved < window:
+            dn = (ref[j - 1, R_X] - x) ** 2 + (ref[j - 1, R_Y] - y) ** 2
+            if dn >= d:
+                break
+            j -= 1
+            d = dn
+            moved += 1
+    best_f = float(j)
+    best_d = d
+    for seg in (j - 1, j):
+        if seg < 0 or seg >= last:
+            continue
+        ax, ay = ref[seg, R_X], ref[seg, R_Y]
+        ex, ey = ref[seg + 1, R_X] - ax, ref[seg + 1, R_Y] - ay
+        ll = ex * ex + ey * ey
+        if ll <= 0.0:
+            continue
+        a = min(max(((x - ax) * ex + (y - ay) * ey) / ll, 0.0), 1.0)
+        dd = (ax + a * ex - x) ** 2 + (ay + a * ey - y) ** 2
+        if dd < best_d:
+            best_d = dd
+            best_f = seg + a
+    return best_f
+
+
+@_jit
+def wrap_angle(a):  # type: ignore[no-untyped-def]
+    """Wrap to [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@_jit
+def observe_one(i, s, ref, cfg, obs, out):  # type: ignore[no-untyped-def]
+    """Project onto the reference; fill obs[i] (clipped to its bounds) and the info part of out[i].
+
+    Returns the signed lateral error (reference minus actual, left of the vehicle positive).
+    """
+    x, y, psi, vy, r, vx = s[S_X], s[S_Y], s[S_PSI], s[S_VY], s[S_R], s[S_VX]
+    f = project(ref, x, y, s[S_IDX], int(cfg[C_WINDOW]))
+    s[S_IDX] = f
+    xp = ref_interp(ref, f, R_X)
+    yp = ref_interp(ref, f, R_Y)
+    psip = ref_interp(ref, f, R_PSI)
+    sp, cp = math.sin(psip), math.cos(psip)
+    e_lat = -sp * (xp - x) + cp * (yp - y)
+    if cfg[C_TIMING] == TIMING_TIME:
+        base = s[S_K] * cfg[C_DTCTRL] / cfg[C_DTREF]
+    else:
+        base = f
+    psid = ref_interp(ref, base, R_PSI)
+    vd = ref_interp(ref, base, R_V)
+    psid_dot = ref_interp(ref, base, R_PSID)
+    e_psi = wrap_angle(psid - psi)
+    e_v = vd - vx
+    rel = psi - psip
+    o = obs[i]
+    o[0] = e_psi
+    o[1] = psid_dot - r
+    o[2] = e_v
+    o[3] = e_lat
+    o[4] = -vx * math.sin(rel) - vy * math.cos(rel)
+    o[5] = r
+    o[6] = vy
+    o[7] = vx
+    o[8] = s[S_DELTA]
+    o[9] = s[S_DRATE]
+    o[10] = psid_dot
+    o[11] = ref_interp(ref, base, R_PSIDD)
+    o[12] = vd
+    o[13] = ref_interp(ref, base, R_VD)
+    for j in range(N_PREVIEW):
+        o[14 + j] = ref_interp(ref, base + cfg[C_PREVIEW + j], R_KAPPA)
+    for j in range(o.shape[0]):
+        v = o[j]
+        if v != v:  # NaN never leaves the env: the step is flagged terminated instead
+            v = 0.0
+        o[j] = min(max(v, cfg[C_LO + j]), cfg[C_HI + j])
+    n = out[i]
+    n[0] = s[S_K] * cfg[C_DTCTRL]
+    n[1] = x
+    n[2] = y
+    n[3] = wrap_angle(psi)
+    n[4] = vx
+    n[5] = r
+    n[6] = s[S_DELTA]
+    n[7] = e_psi
+    n[8] = e_v
+    n[9] = e_lat
+    n[10] = ref_interp(ref, base, R_X)
+    n[11] = ref_interp(ref, base, R_Y)
+    n[12] = wrap_angle(psid)
+    n[13] = vd
+    n[14] = s[S_US]
+    n[15] = s[S_UD]
+    return e_lat
+
+
+# ---------------------------------------------------------------------------------------------
+# One control step for one vehicle
+# ---------------------------------------------------------------------------------------------
+@_jit
+def advance_one(s, p, cfg, a0, a1):  # type: ignore[no-untyped-def]
+    """Apply the normalized action (a0, a1) in [-1, 1] for one control period."""
+    mode = int(cfg[C_MODE])
+    tyre = int(cfg[C_TYRE])
+    nsub = int(cfg[C_NSUB])
+    dt = cfg[C_DTSIM]
+    if mode == MODE_IDEAL:
+        delta_new = a0 * p[P_DMAX]
+        accel = a1 * p[P_AMAX]
+        s[S_DRATE] = (delta_new - s[S_DELTA]) / cfg[C_DTCTRL]
+        s[S_DELTA] = delta_new
+        s[S_US] = delta_new
+        s[S_UD] = accel
+        for _ in range(nsub):
+            vx0 = s[S_VX]
+            vx1 = vx0 + accel * dt
+            body_rk4(p, tyre, dt, s, delta_new, delta_new, vx0, vx1)
+            s[S_VX] = vx1
+        s[S_DW] = s[S_VX] * p[P_DN] / p[P_RW]
+        return
+    if mode == MODE_SETPOINT:
+        us = steer_servo_voltage(p[P_KP], p[P_KD], p[P_SV], a0 * p[P_DMAX], s[S_DELTA], s[S_DRATE])
+        ud = drive_current_voltage(p[P_DR], p[P_DKB], p[P_DN], p[P_RW], p[P_DV],
+                                   a1 * p[P_DKB] * p[P_DI], s[S_VX])
+    else:
+        us = a0 * p[P_SV]
+        ud = a1 * p[P_DV]
+    s[S_US] = us
+    s[S_UD] = ud
+    inv_ns = 1.0 / p[P_SN]
+    v_per_w = p[P_RW] / p[P_DN]
+    for _ in range(nsub):
+        delta0 = s[S_STH] * inv_ns
+        vx0 = s[S_VX]
+        steering_motor_substep(p, s, us)
+        drive_motor_substep(p, s, ud)
+        delta1 = s[S_STH] * inv_ns
+        vx1 = s[S_DW] * v_per_w
+        body_rk4(p, tyre, dt, s, delta0, delta1, vx0, vx1)
+        s[S_VX] = vx1
+    s[S_DELTA] = s[S_STH] * inv_ns
+    s[S_DRATE] = s[S_SW] * inv_ns
+
+
+def _step_impl(state, params, ref, cfg, action, skip, obs, out, flags):  # type: ignore[no-untyped-def]
+    """Step every vehicle i with ``skip[i] == False``; fill obs, out (info fields then reward
+    terms) and flags.
+
+    Returns -1, or the first row whose action is not finite, in which case nothing is stepped.
+    ``flags[i, 0]``: terminated (left the corridor or a non-finite state), ``flags[i, 1]``:
+    truncated (horizon reached). Finite actions are clipped to [-1, 1].
+    """
+    n = state.shape[0]
+    for i in range(n):
+        if not (math.isfinite(action[i, 0]) and math.isfinite(action[i, 1])):
+            return i
+    for i in prange(n):
+        if skip[i]:
+            continue
+        s = state[i]
+        a0 = min(max(action[i, 0], -1.0), 1.0)
+        a1 = min(max(action[i, 1], -1.0), 1.0)
+        advance_one(s, params[i], cfg, a0, a1)
+        s[S_K] += 1.0
+        e_lat = observe_one(i, s, ref, cfg, obs, out)
+        finite = True
+        for j in range(N_STATE):
+            if not math.isfinite(s[j]):
+                finite = False
+        o = obs[i]
+        da0 = a0 - s[S_A0]
+        da1 = a1 - s[S_A1]
+        s[S_A0] = a0
+        s[S_A1] = a1
+        rw = out[i]
+        if finite:
+            rw[N_INFO] = -cfg[C_W_LAT] * e_lat * e_lat
+            rw[N_INFO + 1] = -cfg[C_W_HEAD] * o[0] * o[0]
+            rw[N_INFO + 2] = -cfg[C_W_SPEED] * o[2] * o[2]
+            rw[N_INFO + 3] = -cfg[C_W_EFFORT] * (a0 * a0 + a1 * a1)
+            rw[N_INFO + 4] = -cfg[C_W_RATE] * (da0 * da0 + da1 * da1)
+            rw[N_INFO + 5] = cfg[C_W_ALIVE]
+        else:
+            for j in range(N_INFO, N_INFO + N_REWARD):
+                rw[j] = 0.0
+        flags[i, 0] = (not finite) or abs(e_lat) > cfg[C_CORRIDOR]
+        flags[i, 1] = s[S_K] >= cfg[C_HSTEPS]
+    return -1
+
+
+def _observe_impl(state, ref, cfg, rows, obs, out):  # type: ignore[no-untyped-def]
+    """Fill obs and the info part of out for the vehicles listed in ``rows`` (after a reset)."""
+    for k in prange(rows.shape[0]):
+        i = rows[k]
+        observe_one(i, state[i], ref, cfg, obs, out)
+
+
+def _renamed(f, name):  # type: ignore[no-untyped-def]
+    """A copy of function ``f`` under another name: numba caches by qualified name, and the
+    serial and parallel compilations of one source must not share a cache entry."""
+    g = types.FunctionType(f.__code__, f.__globals__, name, f.__defaults__, f.__closure__)
+    g.__qualname__ = name
+    return g
+
+
+step_serial = njit(cache=True, nogil=True)(_step_impl)
+step_parallel = njit(cache=True, nogil=True, parallel=True)(_renamed(_step_impl, "_step_impl_parallel"))
+observe_rows = njit(cache=True, nogil=True)(_observe_impl)
+
+__all__ = [
+    "body_derivatives", "drive_current_voltage", "observe_rows", "project", "steer_servo_voltage",
+    "step_parallel", "step_serial", "wrap_angle",
+]

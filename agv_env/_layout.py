@@ -1,0 +1,81 @@
+"""Column layouts of the arrays the batched kernels share (state, params, reference, config).
+
+Plain integer constants, so numba folds them in at compile time.
+"""
+
+from __future__ import annotations
+
+# --- state S[i, :] -------------------------------------------------------------------------
+S_X, S_Y, S_PSI, S_VY, S_R, S_VX = 0, 1, 2, 3, 4, 5  # pose [m, m, rad], body velocities [m/s, rad/s, m/s]
+S_K = 6  # control steps since reset [-]
+S_SI, S_SW, S_STH = 7, 8, 9  # steering motor current [A], rotor speed [rad/s], rotor angle [rad]
+S_DI, S_DW = 10, 11  # drive motor current [A], rotor speed [rad/s]
+S_DELTA, S_DRATE = 12, 13  # road-wheel angle [rad] and rate [rad/s]
+S_IDX = 14  # fractional reference index of the last projection [-]
+S_A0, S_A1 = 15, 16  # previous normalized action (for the control-rate reward term)
+S_US, S_UD = 17, 18  # physical inputs applied in the last step (V, or rad and m/s^2 in ideal)
+N_STATE = 19
+
+# --- params P[i, :] ------------------------------------------------------------------------
+P_M, P_IZ, P_LF, P_LR, P_CF, P_CR = 0, 1, 2, 3, 4, 5
+P_MU, P_DMAX, P_AMAX, P_RW, P_CRR, P_KAERO = 6, 7, 8, 9, 10, 11  # P_KAERO = rho Cd A / 2 [kg/m]
+P_KP, P_KD = 12, 13  # steering servo gains
+P_SR, P_SKB, P_SN, P_SV, P_SI = 14, 15, 16, 17, 18  # steering motor R, kb, N, Vmax, Imax
+P_DR, P_DKB, P_DN, P_DV, P_DI = 19, 20, 21, 22, 23  # drive motor R, kb, N, Vmax, Imax
+P_SAD = 24  # steering ZOH: Ad (3x3, row-major) over [i, w, theta], then Bd (3)
+P_SBD = P_SAD + 9
+P_DAD = P_SBD + 3  # drive ZOH: Ad (2x2) over [i, w], Bd (2), Ed (2, load torque)
+P_DBD = P_DAD + 4
+P_DED = P_DBD + 2
+N_PARAMS = P_DED + 2
+
+# --- reference table R[k, :] on a uniform time grid --------------------------------------------
+R_X, R_Y, R_PSI, R_PSID, R_PSIDD, R_V, R_VD, R_KAPPA = 0, 1, 2, 3, 4, 5, 6, 7
+N_REF = 8
+
+# --- config C[:] ----------------------------------------------------------------------------
+C_MODE, C_TYRE, C_NSUB, C_DTSIM, C_DTCTRL = 0, 1, 2, 3, 4
+C_TIMING, C_DTREF, C_CORRIDOR, C_HSTEPS, C_WINDOW = 5, 6, 7, 8, 9
+C_W_LAT, C_W_HEAD, C_W_SPEED, C_W_EFFORT, C_W_RATE, C_W_ALIVE = 10, 11, 12, 13, 14, 15
+# (after the observation layout below) curvature preview offsets [reference samples], then the
+# observation bounds low and high
+
+MODE_VOLTAGE, MODE_SETPOINT, MODE_IDEAL = 0, 1, 2
+TYRE_ATAN, TYRE_LINEAR, TYRE_SATURATED = 0, 1, 2
+TIMING_TIME, TIMING_PATH = 0, 1
+
+# --- observation, info and reward rows ------------------------------------------------------
+N_PREVIEW = 5
+OBS_FIELDS: tuple[str, ...] = (
+    "heading_error",
+    "heading_error_rate",
+    "speed_error",
+    "lateral_error",
+    "lateral_error_rate",
+    "yaw_rate",
+    "lateral_velocity",
+    "speed",
+    "steer_angle",
+    "steer_rate",
+    "ref_yaw_rate",
+    "ref_yaw_accel",
+    "ref_speed",
+    "ref_accel",
+) + tuple(f"curvature_preview_{j}" for j in range(N_PREVIEW))
+OBS_INDEX: dict[str, int] = {name: i for i, name in enumerate(OBS_FIELDS)}
+N_OBS = len(OBS_FIELDS)
+
+INFO_FIELDS: tuple[str, ...] = (
+    "t", "x", "y", "heading", "speed", "yaw_rate", "steer_angle",
+    "heading_error", "speed_error", "lateral_error",
+    "x_ref", "y_ref", "heading_ref", "speed_ref", "u_steer", "u_drive",
+)
+N_INFO = len(INFO_FIELDS)
+
+REWARD_TERMS: tuple[str, ...] = ("lateral", "heading", "speed", "effort", "rate", "alive")
+N_REWARD = len(REWARD_TERMS)
+
+C_PREVIEW = 16
+C_LO = C_PREVIEW + N_PREVIEW
+C_HI = C_LO + N_OBS
+N_CONFIG = C_HI + N_OBS

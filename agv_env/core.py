@@ -1,0 +1,356 @@
+"""The batch core: N vehicles on one reference, stepped by one compiled kernel.
+
+The single env is this core with N = 1, the Gymnasium vector env and the SB3 VecEnv adapter are
+the same core with N > 1; none of them loops over sub-envs in Python when stepping.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from agv_env import _kernels as K
+from agv_env import _layout as L
+from agv_env.dynamics import lateral_stiffness_bound, pack_params
+from agv_env.params import GRAVITY, VehicleParams, resolve_params
+from agv_env.references import Reference, build_reference, scenario_options
+
+ACTION_MODES = {"voltage": L.MODE_VOLTAGE, "setpoint": L.MODE_SETPOINT, "ideal": L.MODE_IDEAL}
+TYRE_MODELS = {"atan": L.TYRE_ATAN, "linear": L.TYRE_LINEAR, "saturated": L.TYRE_SATURATED}
+
+# Ranges for ``randomize=True``: multipliers of the nominal value.
+DEFAULT_RANDOMIZE: dict[str, tuple[float, float]] = {
+    "mass": (0.9, 1.1),
+    "yaw_inertia": (0.9, 1.1),
+    "cornering_stiffness_front": (0.5, 1.0),
+    "cornering_stiffness_rear": (0.5, 1.0),
+}
+INITIAL_NOISE_KEYS = ("lateral", "heading", "speed")
+RESET_OPTION_KEYS = ("lateral_offset", "heading_offset", "speed")
+
+
+def default_config() -> dict[str, Any]:
+    """Every configuration key, with its unit. Keyword arguments of the envs override these."""
+    return {
+        "scenario": "sine_heading",  # a name from agv_env.references.SCENARIOS
+        "action_mode": "voltage",  # voltage | setpoint | ideal
+        "tyre_model": "atan",  # atan | linear | saturated
+        "params": "thesis",  # preset name or VehicleParams
+        "control_frequency": 100.0,  # policy rate [Hz]
+        "physics_frequency": 200.0,  # simulation rate [Hz], rounded up to a multiple of the above
+        "horizon": 20.0,  # episode length before truncation [s]
+        "max_lateral_error": 4.0,  # corridor half-width: terminate beyond it [m]
+        "randomize": None,  # None | True | {VehicleParams field: (low, high) absolute}
+        "obs_noise": None,  # None | std for every field | {obs field: std}, in the field's unit
+        "initial_noise": {"lateral": 0.1, "heading": 0.02, "speed": 0.5},  # uniform +- [m, rad, m/s]
+        "preview_times": (0.0, 0.25, 0.5, 0.75, 1.0),  # curvature preview ahead [s]
+        "reward_weights": {  # reward = sum of the named terms, each weight * term
+            "lateral": 1.0,  # * -(lateral error)^2 [1/m^2]
+            "heading": 10.0,  # * -(heading error)^2 [1/rad^2]
+            "speed": 0.1,  # * -(speed error)^2 [s^2/m^2]
+            "effort": 0.01,  # * -|action|^2 (normalized action)
+            "rate": 0.1,  # * -|action - previous action|^2
+            "alive": 1.0,  # * 1 per step not terminated
+        },
+        "scenario_options": {},  # options of the scenario (also accepted as plain keywords)
+    }
+
+
+def make_config(kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """Merge keyword arguments into :func:`default_config`, validating every key and value.
+
+    Keywords that are neither config keys nor options of the chosen scenario raise ValueError
+    naming the valid choices.
+    """
+    cfg = default_config()
+    scen_opts: dict[str, Any] = {}
+    scenario = kwargs.get("scenario", cfg["scenario"])
+    if "config" in kwargs:
+        raise ValueError("pass configuration keys as keyword arguments, not config=")
+    if not isinstance(scenario, str) or scenario not in _scenario_names():
+        raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {', '.join(_scenario_names())}")
+    valid_opts = scenario_options(scenario)
+    for key, value in kwargs.items():
+        if key == "scenario_options":
+            scen_opts.update(dict(value))
+        elif key in cfg:
+            cfg[key] = value
+        elif key in valid_opts:
+            scen_opts[key] = value
+        else:
+            raise ValueError(
+                f"unknown keyword {key!r}; valid keywords: {', '.join(k for k in cfg if k != 'scenario_options')}"
+                f"; options of scenario {scenario!r}: {', '.join(valid_opts) or '(none)'}")
+    cfg["scenario_options"] = scen_opts
+    _choice("action_mode", cfg["action_mode"], ACTION_MODES)
+    _choice("tyre_model", cfg["tyre_model"], TYRE_MODELS)
+    cfg["params"] = resolve_params(cfg["params"])
+    for key in ("control_frequency", "physics_frequency", "horizon", "max_lateral_error"):
+        value = cfg[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            raise ValueError(f"{key} must be a finite number > 0, got {value!r}")
+        cfg[key] = float(value)
+    weights = dict(default_config()["reward_weights"])
+    for key, value in dict(cfg["reward_weights"]).items():
+        if key not in weights:
+            raise ValueError(f"unknown reward term {key!r}; valid terms: {', '.join(L.REWARD_TERMS)}")
+        weights[key] = _finite(f"reward_weights[{key!r}]", value)
+    cfg["reward_weights"] = weights
+    noise = dict(default_config()["initial_noise"])
+    given = cfg["initial_noise"]
+    if isinstance(given, (int, float)) and not isinstance(given, bool):
+        given = {k: given for k in INITIAL_NOISE_KEYS}
+    for key, value in dict(given or {k: 0.0 for k in INITIAL_NOISE_KEYS}).items():
+        if key not in noise:
+            raise ValueError(f"unknown initial_noise key {key!r}; valid keys: {', '.join(INITIAL_NOISE_KEYS)}")
+        noise[key] = _nonneg(f"initial_noise[{key!r}]", value)
+    cfg["initial_noise"] = noise
+    prev = tuple(float(v) for v in cfg["preview_times"])
+    if len(prev) != L.N_PREVIEW or not all(math.isfinite(v) and v >= 0 for v in prev):
+        raise ValueError(f"preview_times must be {L.N_PREVIEW} finite times >= 0 s, got {cfg['preview_times']!r}")
+    cfg["preview_times"] = prev
+    cfg["randomize"] = _randomize_ranges(cfg["randomize"], cfg["params"])
+    cfg["obs_noise"] = _obs_noise(cfg["obs_noise"])
+    return cfg
+
+
+def _scenario_names() -> tuple[str, ...]:
+    from agv_env.references import SCENARIOS
+
+    return tuple(SCENARIOS)
+
+
+def _choice(key: str, value: Any, valid: Mapping[str, int]) -> None:
+    if value not in valid:
+        raise ValueError(f"unknown {key} {value!r}; valid choices: {', '.join(valid)}")
+
+
+def _finite(name: str, value: Any) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(out):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return out
+
+
+def _nonneg(name: str, value: Any) -> float:
+    out = _finite(name, value)
+    if out < 0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return out
+
+
+def _randomize_ranges(spec: Any, params: VehicleParams) -> dict[str, tuple[float, float]] | None:
+    if spec is None or spec is False:
+        return None
+    if spec is True:
+        return {k: (getattr(params, k) * lo, getattr(params, k) * hi) for k, (lo, hi) in DEFAULT_RANDOMIZE.items()}
+    if not isinstance(spec, Mapping):
+        raise ValueError(f"randomize must be None, True or a dict {{field: (low, high)}}, got {spec!r}")
+    fields = VehicleParams.scalar_fields()
+    out = {}
+    for key in sorted(spec):
+        if key not in fields:
+            raise ValueError(f"randomize: unknown VehicleParams field {key!r}; valid fields: {', '.join(fields)}")
+        try:
+            lo, hi = (float(v) for v in spec[key])
+        except (TypeError, ValueError):
+            raise ValueError(f"randomize[{key!r}] must be a (low, high) pair, got {spec[key]!r}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise ValueError(f"randomize[{key!r}] must be finite with low <= high, got {(lo, hi)}")
+        out[key] = (lo, hi)
+    return out
+
+
+def _obs_noise(spec: Any) -> np.ndarray | None:
+    if spec is None:
+        return None
+    std = np.zeros(L.N_OBS)
+    if isinstance(spec, Mapping):
+        for key, value in spec.items():
+            if key not in L.OBS_INDEX:
+                raise ValueError(f"obs_noise: unknown observation field {key!r}; valid fields: {', '.join(L.OBS_FIELDS)}")
+            std[L.OBS_INDEX[key]] = _nonneg(f"obs_noise[{key!r}]", value)
+    else:
+        std[:] = _nonneg("obs_noise", spec)
+    return std if np.any(std > 0) else None
+
+
+def observation_bounds(cfg: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """Finite bounds of every observation field, from the termination limit and physical limits;
+    observations are clipped to them (only the lateral error at a terminating step reaches them
+    in normal driving)."""
+    p: VehicleParams = cfg["params"]
+    v_max = 1.5 * p.drive.no_load_speed * p.wheel_radius / p.drive.gear_ratio  # [m/s]
+    rate_max = 2.0 * p.steering.no_load_speed / p.steering.gear_ratio  # road wheel [rad/s]
+    corridor = cfg["max_lateral_error"]
+    hi = {
+        "heading_error": np.pi, "heading_error_rate": 20.0, "speed_error": 2 * v_max,
+        "lateral_error": corridor, "lateral_error_rate": v_max, "yaw_rate": 10.0,
+        "lateral_velocity": v_max, "speed": v_max, "steer_angle": p.max_steer_angle,
+        "steer_rate": max(rate_max, 10.0), "ref_yaw_rate": 10.0, "ref_yaw_accel": 100.0,
+        "ref_speed": v_max, "ref_accel": 50.0,
+    }
+    high = np.array([hi.get(name, 2.0) for name in L.OBS_FIELDS], dtype=np.float32)  # curvature [1/m]
+    return -high, high
+
+
+class TrackingCore:
+    """State, parameters and buffers of ``num_envs`` vehicles tracking one reference.
+
+    :param num_envs: number of vehicles N
+    :param cfg: a configuration from :func:`make_config`
+    """
+
+    def __init__(self, num_envs: int, cfg: dict[str, Any]) -> None:
+        if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        self.num_envs = n = int(num_envs)
+        self.cfg = cfg
+        self.params: VehicleParams = cfg["params"]
+        dt_ctrl = 1.0 / cfg["control_frequency"]
+        nsub = max(1, math.ceil(cfg["physics_frequency"] / cfg["control_frequency"] - 1e-9))
+        # RK4 is stable for |lambda| dt < 2.78: keep |lambda| dt <= 2 at the fastest lateral mode
+        # (the low-speed end of the dynamic model) over the params in use.
+        stiff = max(lateral_stiffness_bound(p, K.V_KIN_HIGH) for p in self._extreme_params())
+        nsub = max(nsub, math.ceil(stiff * dt_ctrl / 2.0))
+        self.dt = dt_ctrl
+        self.dt_sim = dt_ctrl / nsub
+        horizon_steps = max(1, round(cfg["horizon"] * cfg["control_frequency"]))
+        self.horizon_steps = horizon_steps
+        duration = 1.5 * cfg["horizon"] + max(cfg["preview_times"]) + 2.0
+        self.reference: Reference = build_reference(cfg["scenario"], duration, **cfg["scenario_options"])
+        c = np.zeros(L.N_CONFIG)
+        c[L.C_MODE] = ACTION_MODES[cfg["action_mode"]]
+        c[L.C_TYRE] = TYRE_MODELS[cfg["tyre_model"]]
+        c[L.C_NSUB] = nsub
+        c[L.C_DTSIM] = self.dt_sim
+        c[L.C_DTCTRL] = dt_ctrl
+        c[L.C_TIMING] = L.TIMING_TIME if self.reference.timing == "time" else L.TIMING_PATH
+        c[L.C_DTREF] = self.reference.dt
+        c[L.C_CORRIDOR] = cfg["max_lateral_error"]
+        c[L.C_HSTEPS] = horizon_steps
+        c[L.C_WINDOW] = 200
+        w = cfg["reward_weights"]
+        c[L.C_W_LAT], c[L.C_W_HEAD], c[L.C_W_SPEED] = w["lateral"], w["heading"], w["speed"]
+        c[L.C_W_EFFORT], c[L.C_W_RATE], c[L.C_W_ALIVE] = w["effort"], w["rate"], w["alive"]
+        self.obs_low, self.obs_high = observation_bounds(cfg)
+        c[L.C_PREVIEW:L.C_PREVIEW + L.N_PREVIEW] = np.array(cfg["preview_times"]) / self.reference.dt
+        c[L.C_LO:L.C_LO + L.N_OBS] = self.obs_low
+        c[L.C_HI:L.C_HI + L.N_OBS] = self.obs_high
+        self._c = c
+        self._base_row = pack_params([self.params], self.dt_sim)[0]
+        self.P = np.tile(self._base_row, (n, 1))
+        self.env_params: list[VehicleParams] = [self.params] * n
+        self.S = np.zeros((n, L.N_STATE))
+        self.obs = np.zeros((n, L.N_OBS), dtype=np.float32)
+        self.out = np.zeros((n, L.N_INFO + L.N_REWARD))  # info fields, then reward terms
+        self.info = self.out[:, :L.N_INFO]
+        self.rew = self.out[:, L.N_INFO:]
+        self.flags = np.zeros((n, 2), dtype=np.bool_)
+        self._no_skip = np.zeros(n, dtype=np.bool_)
+        self._kernel = K.step_serial if n == 1 else K.step_parallel
+
+    def _extreme_params(self) -> list[VehicleParams]:
+        ranges = self.cfg["randomize"]
+        if not ranges:
+            return [self.params]
+        out = []
+        for pick in (0, 1):
+            out.append(dataclasses.replace(self.params, **{k: v[pick] for k, v in ranges.items()}))
+        return out
+
+    # -- reset ----------------------------------------------------------------------------------
+    def reset_rows(self, rows: Sequence[int] | np.ndarray, rngs: Sequence[np.random.Generator],
+                   options: Mapping[str, Any] | None = None) -> None:
+        """Reset vehicles ``rows``, drawing from ``rngs[k]`` for row ``rows[k]``, then observe them."""
+        rows = np.asarray(rows, dtype=np.int64)
+        opts = _reset_options(options)
+        ranges = self.cfg["randomize"]
+        noise = self.cfg["initial_noise"]
+        new_params: list[VehicleParams] = []
+        for row, rng in zip(rows.tolist(), rngs):
+            p = self.params
+            if ranges:
+                p = dataclasses.replace(p, **{k: float(rng.uniform(lo, hi)) for k, (lo, hi) in ranges.items()})
+                new_params.append(p)
+            self.env_params[row] = p
+            draws = rng.uniform(-1.0, 1.0, size=3)
+            lat = opts.get("lateral_offset", noise["lateral"] * draws[0])
+            head = opts.get("heading_offset", noise["heading"] * draws[1])
+            speed = opts.get("speed", self.reference.initial_speed + noise["speed"] * draws[2])
+            self._initial_state(row, p, lat, head, max(speed, 0.0))
+        if ranges:
+            self.P[rows] = pack_params(new_params, self.dt_sim)
+        else:
+            self.P[rows] = self._base_row
+        K.observe_rows(self.S, self.reference.table, self._c, rows, self.obs, self.out)
+        self.rew[rows] = 0.0
+        self.flags[rows] = False
+
+    def _initial_state(self, row: int, p: VehicleParams, lateral: float, heading: float,
+                       speed: float) -> None:
+        ref = self.reference.table
+        psi0 = float(ref[0, L.R_PSI])
+        s = self.S[row]
+        s[:] = 0.0
+        s[L.S_X] = ref[0, L.R_X] - lateral * math.sin(psi0)
+        s[L.S_Y] = ref[0, L.R_Y] + lateral * math.cos(psi0)
+        s[L.S_PSI] = self.reference.initial_heading + heading
+        s[L.S_VX] = speed
+        d = p.drive
+        s[L.S_DW] = w = speed * d.gear_ratio / p.wheel_radius
+        # the drive current that holds this speed against the load, so the start is steady
+        load = (p.rolling_resistance * p.mass * GRAVITY * math.tanh(speed / K.V_ROLL)
+                + 0.5 * p.air_density * p.drag_area * speed**2) * p.wheel_radius / d.gear_ratio
+        s[L.S_DI] = i = (load + d.viscous_friction * w) / d.torque_constant
+        mode = self.cfg["action_mode"]
+        if mode == "voltage":
+            s[L.S_UD] = d.resistance * i + d.torque_constant * w
+            s[L.S_A1] = s[L.S_UD] / d.max_voltage
+        elif mode == "setpoint":
+            s[L.S_UD] = d.resistance * i + d.torque_constant * w
+            s[L.S_A1] = i / d.max_current
+
+    # -- step -----------------------------------------------------------------------------------
+    def step(self, actions: np.ndarray, skip: np.ndarray | None = None) -> None:
+        """Advance every vehicle not in ``skip`` by one control period.
+
+        :param actions: (N, 2) normalized actions; finite values outside [-1, 1] are clipped
+        :raises ValueError: on a wrong shape or a non-finite action (nothing is stepped)
+        """
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 2):
+            if a.size != 2 * self.num_envs:
+                raise ValueError(f"action must have shape {(self.num_envs, 2) if self.num_envs > 1 else (2,)}, "
+                                 f"got {np.shape(actions)}")
+            a = a.reshape(self.num_envs, 2)
+        bad = self._kernel(self.S, self.P, self.reference.table, self._c, a,
+                           self._no_skip if skip is None else skip, self.obs, self.out, self.flags)
+        if bad >= 0:
+            raise ValueError(f"action {a[bad].tolist()} of env {bad} is not finite; actions must be "
+                             "finite (values outside [-1, 1] are clipped); nothing was stepped")
+
+    def snapshot(self) -> dict[str, Any]:
+        """A deep copy of the mutable state (for tests and checkpoints)."""
+        return copy.deepcopy({"S": self.S, "P": self.P, "obs": self.obs})
+
+
+def _reset_options(options: Mapping[str, Any] | None) -> dict[str, float]:
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(f"reset options must be a dict, got {type(options).__name__}")
+    out = {}
+    for key, value in options.items():
+        if key not in RESET_OPTION_KEYS:
+            raise ValueError(f"unknown reset option {key!r}; valid options: {', '.join(RESET_OPTION_KEYS)}")
+        out[key] = _finite(f"reset option {key!r}", value)
+    return out

@@ -1,0 +1,174 @@
+"""Pure, batched dynamics helpers: motor models and their exact discretization, parameter
+packing for the compiled kernels, and the tracking-error model for controller design.
+
+The time-stepping itself lives in :mod:`agv_env._kernels` (compiled); everything here is
+arrays-in, arrays-out and knows nothing of rewards or environments.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.linalg
+
+from agv_env import _layout as L
+from agv_env.params import GRAVITY, MotorParams, VehicleParams
+
+__all__ = [
+    "GRAVITY",
+    "drive_inertia",
+    "error_model",
+    "lateral_stiffness_bound",
+    "motor_state_space",
+    "motor_transfer_function",
+    "pack_params",
+    "zoh",
+]
+
+
+def drive_inertia(params: VehicleParams) -> float:
+    """Drive rotor inertia with the vehicle mass and the wheels reflected through the reduction:
+    J + (m r_w^2 + J_wheels) / N^2 [kg m^2]."""
+    d = params.drive
+    return d.inertia + (params.mass * params.wheel_radius**2 + params.wheel_inertia) / d.gear_ratio**2
+
+
+def motor_state_space(motor: MotorParams, inertia: float | None = None,
+                      with_angle: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Continuous state space of a DC motor (eqs. 3.41-3.44): x' = A x + B u + E T_load.
+
+    :param motor: the motor
+    :param inertia: rotor inertia to use instead of ``motor.inertia`` [kg m^2]
+    :param with_angle: add the rotor angle as a third state
+    :return: A, B, E over x = [i, w] or [i, w, theta] (SI units)
+    """
+    r, ind, kb, b = motor.resistance, motor.inductance, motor.torque_constant, motor.viscous_friction
+    j = motor.inertia if inertia is None else inertia
+    n = 3 if with_angle else 2
+    a = np.zeros((n, n))
+    a[0, 0], a[0, 1] = -r / ind, -kb / ind
+    a[1, 0], a[1, 1] = kb / j, -b / j
+    if with_angle:
+        a[2, 1] = 1.0
+    bu = np.zeros(n)
+    bu[0] = 1.0 / ind
+    e = np.zeros(n)
+    e[1] = -1.0 / j
+    return a, bu, e
+
+
+def motor_transfer_function(motor: MotorParams, inertia: float | None = None,
+                            output: str = "speed") -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator (descending powers of s) of the thesis's G(s) of eq. 3.44.
+
+    ``output="angle"``: G_delta(s) = kb / (s [(R + L s)(J s + b) + kb^2]) (eq. 3.44a);
+    ``output="speed"``: G_v(s) = kb / ((R + L s)(J s + b) + kb^2) (eq. 3.44b). Rotor side, no
+    gearbox.
+    """
+    j = motor.inertia if inertia is None else inertia
+    den = np.polymul([motor.inductance, motor.resistance], [j, motor.viscous_friction])
+    den = np.polyadd(den, [motor.torque_constant**2])
+    if output == "angle":
+        den = np.polymul(den, [1.0, 0.0])
+    elif output != "speed":
+        raise ValueError(f"output must be 'angle' or 'speed', got {output!r}")
+    return np.array([motor.torque_constant]), den
+
+
+def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretization, batched: a (..., n, n), b (..., n, m) -> Ad, Bd.
+
+    Uses the block exponential expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]].
+    """
+    n, m = a.shape[-1], b.shape[-1]
+    blk = np.zeros(a.shape[:-2] + (n + m, n + m))
+    blk[..., :n, :n] = a * dt
+    blk[..., :n, n:] = b * dt
+    ex = scipy.linalg.expm(blk)
+    return ex[..., :n, :n], ex[..., :n, n:]
+
+
+def pack_params(params: Sequence[VehicleParams], dt_sim: float) -> np.ndarray:
+    """Flatten vehicles into the kernel's (N, N_PARAMS) array, with the motors' ZOH matrices
+    for a physics step of ``dt_sim`` seconds."""
+    n = len(params)
+    out = np.zeros((n, L.N_PARAMS))
+    steer_a, steer_b, drive_a, drive_b = [], [], [], []
+    for k, p in enumerate(params):
+        st, dr = p.steering, p.drive
+        out[k, L.P_M], out[k, L.P_IZ], out[k, L.P_LF], out[k, L.P_LR] = p.mass, p.yaw_inertia, p.lf, p.lr
+        out[k, L.P_CF], out[k, L.P_CR] = p.cornering_stiffness_front, p.cornering_stiffness_rear
+        out[k, L.P_MU], out[k, L.P_DMAX], out[k, L.P_AMAX] = p.friction, p.max_steer_angle, p.max_accel
+        out[k, L.P_RW], out[k, L.P_CRR] = p.wheel_radius, p.rolling_resistance
+        out[k, L.P_KAERO] = 0.5 * p.air_density * p.drag_area
+        out[k, L.P_KP], out[k, L.P_KD] = p.steer_servo_kp, p.steer_servo_kd
+        out[k, L.P_SR], out[k, L.P_SKB], out[k, L.P_SN] = st.resistance, st.torque_constant, st.gear_ratio
+        out[k, L.P_SV], out[k, L.P_SI] = st.max_voltage, st.max_current
+        out[k, L.P_DR], out[k, L.P_DKB], out[k, L.P_DN] = dr.resistance, dr.torque_constant, dr.gear_ratio
+        out[k, L.P_DV], out[k, L.P_DI] = dr.max_voltage, dr.max_current
+        a, b, _ = motor_state_space(st, with_angle=True)
+        steer_a.append(a)
+        steer_b.append(b[:, None])
+        a, b, e = motor_state_space(dr, inertia=drive_inertia(p))
+        drive_a.append(a)
+        drive_b.append(np.stack([b, e], axis=1))
+    ad, bd = zoh(np.array(steer_a), np.array(steer_b), dt_sim)
+    out[:, L.P_SAD:L.P_SAD + 9] = ad.reshape(n, 9)
+    out[:, L.P_SBD:L.P_SBD + 3] = bd[:, :, 0]
+    ad, bd = zoh(np.array(drive_a), np.array(drive_b), dt_sim)
+    out[:, L.P_DAD:L.P_DAD + 4] = ad.reshape(n, 4)
+    out[:, L.P_DBD:L.P_DBD + 2] = bd[:, :, 0]
+    out[:, L.P_DED:L.P_DED + 2] = bd[:, :, 1]
+    return out
+
+
+def lateral_stiffness_bound(params: VehicleParams, speed: float) -> float:
+    """Largest |eigenvalue| of the linear (vy, r) dynamics at ``speed`` [1/s]; sets the
+    physics step that RK4 needs at the low-speed end of the dynamic model."""
+    cf, cr = 2 * params.cornering_stiffness_front, 2 * params.cornering_stiffness_rear
+    m, iz, lf, lr = params.mass, params.yaw_inertia, params.lf, params.lr
+    a = np.array([[-(cf + cr) / (m * speed), -(cf * lf - cr * lr) / (m * speed) - speed],
+                  [-(cf * lf - cr * lr) / (iz * speed), -(cf * lf**2 + cr * lr**2) / (iz * speed)]])
+    return float(np.max(np.abs(np.linalg.eigvals(a))))
+
+
+def error_model(params: VehicleParams | Sequence[VehicleParams],
+                speed: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Tracking-error model (Rajamani eq. 2.45) for x = [e1, e1', e2, e2'], batched.
+
+    x' = A x + B1 delta + B2 psi'_des, with the thesis's eq. 3.31/3.40 typos corrected
+    (DESIGN.md sec. 3.2). Here e1 is the lateral offset and e2 = psi - psi_des (Rajamani's
+    actual-minus-desired sign; the env's observation uses reference minus actual).
+
+    :param params: one vehicle or a sequence of N
+    :param speed: longitudinal speed Vx [m/s], scalar or (N,)
+    :return: A (..., 4, 4), B1 (..., 4), B2 (..., 4)
+    """
+    plist = [params] if isinstance(params, VehicleParams) else list(params)
+    m = np.array([p.mass for p in plist])
+    iz = np.array([p.yaw_inertia for p in plist])
+    lf = np.array([p.lf for p in plist])
+    lr = np.array([p.lr for p in plist])
+    cf = 2.0 * np.array([p.cornering_stiffness_front for p in plist])
+    cr = 2.0 * np.array([p.cornering_stiffness_rear for p in plist])
+    vx = np.broadcast_to(np.asarray(speed, dtype=float), m.shape)
+    n = m.shape[0]
+    a = np.zeros((n, 4, 4))
+    a[:, 0, 1] = 1.0
+    a[:, 1, 1] = -(cf + cr) / (m * vx)
+    a[:, 1, 2] = (cf + cr) / m
+    a[:, 1, 3] = -(cf * lf - cr * lr) / (m * vx)
+    a[:, 2, 3] = 1.0
+    a[:, 3, 1] = -(cf * lf - cr * lr) / (iz * vx)
+    a[:, 3, 2] = (cf * lf - cr * lr) / iz
+    a[:, 3, 3] = -(cf * lf**2 + cr * lr**2) / (iz * vx)
+    b1 = np.zeros((n, 4))
+    b1[:, 1] = cf / m
+    b1[:, 3] = cf * lf / iz
+    b2 = np.zeros((n, 4))
+    b2[:, 1] = -(cf * lf - cr * lr) / (m * vx) - vx
+    b2[:, 3] = -(cf * lf**2 + cr * lr**2) / (iz * vx)
+    if isinstance(params, VehicleParams):
+        return a[0], b1[0], b2[0]
+    return a, b1, b2

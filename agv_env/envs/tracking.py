@@ -1,0 +1,322 @@
+"""Gymnasium environments: the single ``TrackingEnv`` and the native ``TrackingVectorEnv``."""
+
+from __future__ import annotations
+
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from agv_env import _layout as L
+from agv_env.core import TrackingCore, make_config
+from agv_env.params import VehicleParams
+
+RENDER_MODES = ("human", "rgb_array")
+
+
+def _check_render_mode(render_mode: str | None, valid: tuple[str, ...]) -> None:
+    if render_mode is not None and render_mode not in valid:
+        raise ValueError(f"unknown render_mode {render_mode!r}; valid choices: None, {', '.join(valid)}")
+
+
+def batch_rngs(seed: int | list[int | None] | None, n: int,
+               current: list[np.random.Generator] | None) -> list[np.random.Generator]:
+    """One generator per sub-env: sub-env i gets ``seed + i`` (the Gymnasium and SB3
+    convention); ``seed=None`` keeps existing generators or draws fresh entropy."""
+    if seed is None:
+        return current if current is not None else [seeding.np_random(None)[0] for _ in range(n)]
+    if isinstance(seed, (int, np.integer)):
+        return [seeding.np_random(int(seed) + i)[0] for i in range(n)]
+    seeds = list(seed)
+    if len(seeds) != n:
+        raise ValueError(f"seed list must have one seed per env ({n}), got {len(seeds)}")
+    old = current or [seeding.np_random(None)[0] for _ in range(n)]
+    return [old[i] if s is None else seeding.np_random(int(s))[0] for i, s in enumerate(seeds)]
+
+
+class TrackingEnv(gym.Env[np.ndarray, np.ndarray]):
+    r"""An autonomous ground vehicle tracking a reference: dynamic bicycle plus DC motors.
+
+    ## Description
+    The vehicle is the body-frame 2-DOF dynamic bicycle of Rajamani ch. 2 (linear tyres with atan
+    slip angles by default) with a kinematic blend below 1.5 m/s, driven through a steering DC motor
+    (gearbox to the road-wheel angle, mechanical stops) and a drive DC motor (reduction to the
+    wheels, the vehicle mass reflected, rolling and aerodynamic load). The motors' linear parts are
+    discretized exactly (zero-order hold) and the body is integrated by RK4 at
+    ``physics_frequency``; the policy acts at ``control_frequency``. The reference is one of the
+    scenarios of :mod:`agv_env.references` (the thesis's sine heading and heading step, a circle,
+    the ISO 3888-2 double lane change, a figure eight, or user waypoints).
+
+    ## Action Space
+    ``Box(-1, 1, (2,), float32)``: [steering channel, drive channel]. Finite values outside
+    [-1, 1] are clipped; NaN or inf raises ``ValueError``. Their meaning depends on
+    ``action_mode``:
+
+    | mode       | steering channel (x1)                     | drive channel (x1)                  |
+    |------------|-------------------------------------------|-------------------------------------|
+    | `voltage`  | steering motor voltage / Vmax (12 V)      | drive motor voltage / Vmax (360 V)  |
+    | `setpoint` | road-wheel angle setpoint / delta_max     | drive torque command / (kb Imax)    |
+    | `ideal`    | road-wheel angle / delta_max, applied now | longitudinal accel. / max_accel     |
+
+    ## Observation Space
+    ``Box`` float32 of 19 fields in SI units; the index of each is ``agv_env.OBS_INDEX[name]``.
+    Errors are reference minus actual; the lateral error is positive when the path lies to the
+    vehicle's left. Values are clipped to the bounds (reached only at a terminating step).
+
+    | index | name                   | unit    | bound                          |
+    |-------|------------------------|---------|--------------------------------|
+    | 0     | heading_error          | rad     | +-pi (wrapped)                 |
+    | 1     | heading_error_rate     | rad/s   | +-20                           |
+    | 2     | speed_error            | m/s     | +-2 v_max                      |
+    | 3     | lateral_error          | m       | +-max_lateral_error            |
+    | 4     | lateral_error_rate     | m/s     | +-v_max                        |
+    | 5     | yaw_rate               | rad/s   | +-10                           |
+    | 6     | lateral_velocity       | m/s     | +-v_max                        |
+    | 7     | speed                  | m/s     | +-v_max                        |
+    | 8     | steer_angle            | rad     | +-delta_max                    |
+    | 9     | steer_rate             | rad/s   | +-max(2 x no-load rate, 10)    |
+    | 10    | ref_yaw_rate           | rad/s   | +-10                           |
+    | 11    | ref_yaw_accel          | rad/s^2 | +-100                          |
+    | 12    | ref_speed              | m/s     | +-v_max                        |
+    | 13    | ref_accel              | m/s^2   | +-50                           |
+    | 14-18 | curvature_preview_0..4 | 1/m     | +-2; at ``preview_times`` ahead |
+
+    v_max is 1.5 x the drive motor's no-load vehicle speed (69 m/s with the shipped motor).
+
+    ## Rewards
+    A weighted sum of named terms, each reported in ``info["rewards"]``: ``lateral``
+    -(e_lat)^2, ``heading`` -(e_psi)^2, ``speed`` -(e_v)^2, ``effort`` -|a|^2, ``rate``
+    -|a - a_prev|^2 and ``alive`` +1, times the weights of ``reward_weights``
+    (default 1, 10, 0.1, 0.01, 0.1, 1).
+
+    ## Starting State
+    On the reference's start point with the scenario's initial heading and the reference speed,
+    the drive motor in its steady state for that speed, plus uniform noise of
+    ``initial_noise`` (+-0.1 m lateral, +-0.02 rad heading, +-0.5 m/s speed by default).
+    ``reset(options=...)`` accepts ``lateral_offset`` [m], ``heading_offset`` [rad] and
+    ``speed`` [m/s] to set them exactly.
+
+    ## Episode End
+    Terminated when |lateral_error| exceeds ``max_lateral_error`` (4 m) or the state is not
+    finite; truncated after ``horizon`` seconds (20 s, 2000 steps at 100 Hz).
+
+    ## Arguments
+    ``scenario``, ``action_mode`` (voltage | setpoint | ideal), ``tyre_model`` (atan | linear |
+    saturated), ``params`` (``"thesis"``, ``"thesis_perturbed"`` or a ``VehicleParams``),
+    ``control_frequency`` [Hz], ``physics_frequency`` [Hz], ``horizon`` [s],
+    ``max_lateral_error`` [m], ``randomize`` (None, True, or ``{field: (low, high)}`` sampled
+    from ``self.np_random`` at each reset), ``obs_noise`` (std, or ``{field: std}``),
+    ``initial_noise``, ``preview_times``, ``reward_weights``, ``render_mode`` and the scenario's
+    own options (e.g. ``amplitude``, ``radius``, ``speed``, ``points``). See
+    :func:`agv_env.core.default_config` for every key with its unit. Unknown keys or values raise
+    ``ValueError`` naming the valid choices. When changing ``horizon`` or
+    ``control_frequency`` through ``gym.make``, pass ``max_episode_steps`` to match (the
+    registered limit is 2000 steps); the env truncates at ``horizon`` on its own.
+
+    ## Version History
+    * v0: Initial version.
+
+    ## Example
+    >>> import gymnasium as gym
+    >>> import agv_env
+    >>> env = gym.make("agv_env/SineHeading-v0", action_mode="ideal")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape, obs.dtype
+    ((19,), dtype('float32'))
+    >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    >>> sorted(info["rewards"])
+    ['alive', 'effort', 'heading', 'lateral', 'rate', 'speed']
+    >>> round(info["t"], 2)
+    0.01
+    """
+
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 100}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        _check_render_mode(render_mode, RENDER_MODES)
+        self.config = make_config(kwargs)
+        self._core = TrackingCore(1, self.config)
+        self.params: VehicleParams = self.config["params"]
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": int(round(self.config["control_frequency"]))}
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_space = spaces.Box(self._core.obs_low, self._core.obs_high, dtype=np.float32)
+        self._noise = self.config["obs_noise"]
+        self._renderer: Any = None
+        self._trail: list[tuple[float, ...]] = []
+
+    @property
+    def reference(self) -> Any:
+        """The tabulated :class:`agv_env.references.Reference` in use."""
+        return self._core.reference
+
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        core = self._core
+        core.reset_rows([0], [self.np_random], options)
+        self._trail = []
+        if self.render_mode is not None:
+            self._record()
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), self._info()
+
+    def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        core = self._core
+        core.step(action)
+        rewards = core.rew[0].tolist()
+        info = self._info()
+        info["rewards"] = dict(zip(L.REWARD_TERMS, rewards))
+        flags = core.flags[0]
+        if self.render_mode is not None:
+            self._record()
+            if self.render_mode == "human":
+                self.render()
+        return self._observation(), sum(rewards), bool(flags[0]), bool(flags[1]), info
+
+    def _observation(self) -> np.ndarray:
+        obs = self._core.obs[0].copy()
+        if self._noise is not None:
+            obs = np.clip(obs + self.np_random.normal(0.0, self._noise).astype(np.float32),
+                          self._core.obs_low, self._core.obs_high)
+        return obs
+
+    def _info(self) -> dict[str, Any]:
+        info = dict(zip(L.INFO_FIELDS, self._core.info[0].tolist()))
+        info["rewards"] = dict.fromkeys(L.REWARD_TERMS, 0.0)
+        return info
+
+    def _record(self) -> None:
+        row = self._core.info[0]
+        self._trail.append((row[1], row[2], row[7], row[8]))
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human' to make")
+            return None
+        from agv_env.rendering import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self._core.reference, self.params, self.render_mode,
+                                      self.metadata["render_fps"])
+        return self._renderer.draw(self._core.S[0], self._trail)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+class TrackingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
+    """``num_envs`` vehicles stepped together by one compiled kernel (no loop over sub-envs).
+
+    The same contract as :class:`TrackingEnv` per sub-env, batched: observations (N, 19)
+    float32, rewards (N,) float64, flags (N,) bool, ``info`` a dict of (N,) arrays with a ``_key``
+    mask each and ``info["rewards"]`` a dict of (N,) arrays. Autoreset is ``NEXT_STEP``: the
+    step after a sub-env ends resets it (its action is ignored, reward 0). Sub-env i reset with
+    seed s follows the single env reset with seed s + i bit for bit (with ``obs_noise``, the
+    noise comes from the vector env's own generator). ``render`` draws sub-env 0.
+
+    >>> import gymnasium as gym
+    >>> import agv_env
+    >>> envs = gym.make_vec("agv_env/Circle-v0", num_envs=8)
+    >>> obs, info = envs.reset(seed=1)
+    >>> obs.shape
+    (8, 19)
+    >>> obs, rewards, terminated, truncated, info = envs.step(envs.action_space.sample())
+    >>> info["lateral_error"].shape
+    (8,)
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100,
+                "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any) -> None:
+        _check_render_mode(render_mode, ("rgb_array",))
+        kwargs.pop("max_episode_steps", None)  # gym.make_vec passes the spec's limit; horizon rules
+        self.config = make_config(kwargs)
+        self._core = TrackingCore(num_envs, self.config)
+        self.num_envs = self._core.num_envs
+        self.params: VehicleParams = self.config["params"]
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": int(round(self.config["control_frequency"]))}
+        self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.single_observation_space = spaces.Box(self._core.obs_low, self._core.obs_high, dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._rngs: list[np.random.Generator] | None = None
+        self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
+        self._mask = np.ones(self.num_envs, dtype=np.bool_)
+        self._noise = self.config["obs_noise"]
+        self._renderer: Any = None
+        self._trail: list[tuple[float, ...]] = []
+
+    @property
+    def reference(self) -> Any:
+        return self._core.reference
+
+    def reset(self, *, seed: int | list[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
+        self._rngs = batch_rngs(seed, self.num_envs, self._rngs)
+        self._core.reset_rows(np.arange(self.num_envs), self._rngs, options)
+        self._autoreset[:] = False
+        self._trail = []
+        return self._observations(), self._infos(with_rewards=False)
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if self._rngs is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        core = self._core
+        done = self._autoreset
+        core.step(actions, done)
+        if done.any():
+            rows = np.flatnonzero(done)
+            core.reset_rows(rows, [self._rngs[i] for i in rows])
+        rewards = core.rew.sum(axis=1)
+        terminated = core.flags[:, 0].copy()
+        truncated = core.flags[:, 1].copy()
+        self._autoreset = terminated | truncated
+        if self.render_mode is not None:
+            row = core.info[0]
+            self._trail.append((row[1], row[2], row[7], row[8]))
+        return self._observations(), rewards, terminated, truncated, self._infos(with_rewards=True)
+
+    def _observations(self) -> np.ndarray:
+        obs = self._core.obs.copy()
+        if self._noise is not None:
+            obs += self.np_random.normal(0.0, self._noise, size=obs.shape).astype(np.float32)
+            np.clip(obs, self._core.obs_low, self._core.obs_high, out=obs)
+        return obs
+
+    def _infos(self, with_rewards: bool) -> dict[str, Any]:
+        info_arr = self._core.info
+        infos: dict[str, Any] = {}
+        for k, name in enumerate(L.INFO_FIELDS):
+            infos[name] = info_arr[:, k].copy()
+            infos["_" + name] = self._mask
+        rew = self._core.rew
+        infos["rewards"] = {name: rew[:, k].copy() for k, name in enumerate(L.REWARD_TERMS)}
+        infos["_rewards"] = self._mask
+        return infos
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        from agv_env.rendering import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self._core.reference, self.params, "rgb_array",
+                                      self.metadata["render_fps"])
+        return self._renderer.draw(self._core.S[0], self._trail)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,379 @@
+"""Reference paths and heading profiles, tabulated for the kernels (DESIGN.md sec. 4).
+
+Every reference becomes a :class:`Reference`: a table on a uniform time grid (nominal traversal)
+with columns x, y, psi, psi', psi'', v, v', kappa. Two families:
+
+- heading profiles (thesis test cases): psi_d(t), v_d(t) analytic; position is their integral.
+  Looked up at the clock time (``timing="time"``), as the thesis compares theta_d(t) with psi(t).
+- geometric paths: a curve plus a speed profile, looked up at the vehicle's projection onto the
+  path (``timing="path"``).
+
+The lateral error always comes from projecting the vehicle onto the tabulated polyline by a local
+search (see :func:`agv_env._kernels.project`).
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.integrate import cumulative_simpson, cumulative_trapezoid
+from scipy.interpolate import splev, splprep
+
+from agv_env import _layout as L
+
+__all__ = ["SCENARIOS", "Reference", "build_reference", "load_waypoints", "scenario_options"]
+
+DT_REF = 0.01  # time step of every reference table [s]
+_FINE = 10  # sub-samples per table step for integrating positions
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A tabulated reference.
+
+    :param name: scenario name
+    :param table: (K, 8) array; columns x [m], y [m], psi [rad, unwrapped], psi' [rad/s],
+        psi'' [rad/s^2], v [m/s], v' [m/s^2], kappa [1/m], on the grid t_k = k * dt
+    :param dt: grid step [s]
+    :param timing: ``"time"`` (look up at the clock time) or ``"path"`` (at the projection)
+    :param initial_heading: vehicle heading at reset [rad]
+    """
+
+    name: str
+    table: np.ndarray
+    dt: float
+    timing: str
+    initial_heading: float
+
+    @property
+    def initial_speed(self) -> float:
+        """Reference speed at t = 0 [m/s]."""
+        return float(self.table[0, L.R_V])
+
+
+def _heading_profile(name: str, duration: float, speed: float, psi: Callable[[np.ndarray], np.ndarray],
+                     psid: Callable[[np.ndarray], np.ndarray], psidd: Callable[[np.ndarray], np.ndarray],
+                     initial_heading: float) -> Reference:
+    _check_speed(speed)
+    n = int(np.ceil(duration / DT_REF)) + 1
+    tf = np.arange((n - 1) * _FINE + 1) * (DT_REF / _FINE)
+    heading = psi(tf)
+    x = cumulative_simpson(speed * np.cos(heading), x=tf, initial=0.0)  # x_d' = v_d cos(theta_d)
+    y = cumulative_simpson(speed * np.sin(heading), x=tf, initial=0.0)
+    t = tf[::_FINE]
+    table = np.zeros((n, L.N_REF))
+    table[:, L.R_X], table[:, L.R_Y] = x[::_FINE], y[::_FINE]
+    table[:, L.R_PSI] = heading[::_FINE]
+    table[:, L.R_PSID] = psid(t)
+    table[:, L.R_PSIDD] = psidd(t)
+    table[:, L.R_V] = speed
+    table[:, L.R_KAPPA] = table[:, L.R_PSID] / speed
+    return Reference(name, table, DT_REF, "time", initial_heading)
+
+
+def sine_heading(duration: float, amplitude: float | None = None, frequency: float = 1.0,
+                 speed: float = 30.0, thesis_literal: bool = False) -> Reference:
+    """Thesis Test Case 1: theta_d = A sin(w t), v_d constant.
+
+    :param amplitude: A [rad]; default 5 degrees. The thesis writes "5 sin(t)" without units; five
+        radians at 30 m/s is physically impossible, so it is only used with ``thesis_literal``.
+    :param frequency: w [rad/s]
+    :param speed: v_d [m/s]
+    :param thesis_literal: use A = 5 rad, the thesis's literal number
+    """
+    if thesis_literal:
+        if amplitude is not None:
+            raise ValueError("sine_heading: give either amplitude or thesis_literal=True, not both")
+        amp = 5.0
+    else:
+        amp = float(np.deg2rad(5.0)) if amplitude is None else float(amplitude)
+    w = float(frequency)
+    return _heading_profile("sine_heading", duration, speed,
+                            lambda t: amp * np.sin(w * t),
+                            lambda t: amp * w * np.cos(w * t),
+                            lambda t: -amp * w * w * np.sin(w * t), 0.0)
+
+
+def constant_heading(duration: float, heading: float = np.pi / 8, speed: float = 30.0,
+                     initial_heading: float = 0.0) -> Reference:
+    """Thesis Test Case 2: a heading step theta_d = ``heading`` from psi(0) = ``initial_heading``.
+
+    :param heading: theta_d [rad] (thesis: pi/8)
+    :param speed: v_d [m/s]
+    :param initial_heading: vehicle heading at reset [rad] (thesis: 0)
+    """
+    return _heading_profile("constant_heading", duration, speed,
+                            lambda t: np.full_like(t, heading), np.zeros_like, np.zeros_like,
+                            float(initial_heading))
+
+
+# --- geometric paths ---------------------------------------------------------------------------
+def _check_speed(speed: float) -> None:
+    if not (np.isfinite(speed) and speed > 0):
+        raise ValueError(f"speed must be a finite number > 0 m/s, got {speed!r}")
+
+
+def _speed_profile(kappa: np.ndarray, speed: float, speed_profile: str,
+                   max_lateral_accel: float) -> np.ndarray:
+    _check_speed(speed)
+    if speed_profile == "constant":
+        return np.full_like(kappa, speed)
+    if speed_profile == "curvature":
+        if not (np.isfinite(max_lateral_accel) and max_lateral_accel > 0):
+            raise ValueError(f"max_lateral_accel must be > 0 m/s^2, got {max_lateral_accel!r}")
+        return np.minimum(speed, np.sqrt(max_lateral_accel / np.maximum(np.abs(kappa), 1e-9)))
+    raise ValueError(f"unknown speed_profile {speed_profile!r}; valid: constant, curvature")
+
+
+def _path_reference(name: str, duration: float, s: np.ndarray, x: np.ndarray, y: np.ndarray,
+                    psi: np.ndarray, kappa: np.ndarray, v: np.ndarray) -> Reference:
+    """Resample a path given on an arc-length grid ``s`` (with speed ``v(s)``) onto the time grid.
+
+    The path must already be at least as long as ``duration`` of travel.
+    """
+    t_of_s = cumulative_trapezoid(1.0 / v, s, initial=0.0)
+    if t_of_s[-1] < duration:
+        raise AssertionError("path shorter than the reference duration")  # a builder bug
+    n = int(np.ceil(duration / DT_REF)) + 1
+    t = np.arange(n) * DT_REF
+    sk = np.interp(t, t_of_s, s)
+    table = np.zeros((n, L.N_REF))
+    table[:, L.R_X] = np.interp(sk, s, x)
+    table[:, L.R_Y] = np.interp(sk, s, y)
+    table[:, L.R_PSI] = np.interp(sk, s, np.unwrap(psi))
+    table[:, L.R_KAPPA] = np.interp(sk, s, kappa)
+    table[:, L.R_V] = np.interp(sk, s, v)
+    table[:, L.R_VD] = np.gradient(table[:, L.R_V], DT_REF)
+    table[:, L.R_PSID] = table[:, L.R_KAPPA] * table[:, L.R_V]
+    table[:, L.R_PSIDD] = np.gradient(table[:, L.R_PSID], DT_REF)
+    return Reference(name, table, DT_REF, "path", float(table[0, L.R_PSI]))
+
+
+def _dense_curve(duration: float, speed: float, lap_length: float,
+                 curve: Callable[[np.ndarray], tuple[np.ndarray, ...]], n_per_lap: int) -> tuple[np.ndarray, ...]:
+    """Sample a closed curve u -> (x, y, x', y', x'', y'') over enough laps for ``duration``."""
+    laps = int(np.ceil(speed * duration / lap_length)) + 1
+    u = np.linspace(0.0, 2 * np.pi * laps, n_per_lap * laps + 1)
+    x, y, dx, dy, ddx, ddy = curve(u)
+    return _curve_geometry(u, x, y, dx, dy, ddx, ddy)
+
+
+def _curve_geometry(u: np.ndarray, x: np.ndarray, y: np.ndarray, dx: np.ndarray, dy: np.ndarray,
+                    ddx: np.ndarray, ddy: np.ndarray) -> tuple[np.ndarray, ...]:
+    speed_u = np.hypot(dx, dy)
+    s = cumulative_trapezoid(speed_u, u, initial=0.0)
+    psi = np.arctan2(dy, dx)
+    kappa = (dx * ddy - dy * ddx) / speed_u**3
+    return s, x, y, psi, kappa
+
+
+def circle(duration: float, radius: float = 50.0, speed: float = 15.0, direction: int = 1,
+           speed_profile: str = "constant", max_lateral_accel: float = 4.0) -> Reference:
+    """A circle from the origin, heading +x, centre (0, direction * radius).
+
+    :param radius: R [m]
+    :param speed: v_d [m/s]
+    :param direction: +1 counter-clockwise (left turn), -1 clockwise
+    """
+    if not (np.isfinite(radius) and radius > 0):
+        raise ValueError(f"radius must be > 0 m, got {radius!r}")
+    if direction not in (1, -1):
+        raise ValueError(f"direction must be 1 or -1, got {direction!r}")
+    r, d = float(radius), float(direction)
+
+    def curve(u: np.ndarray) -> tuple[np.ndarray, ...]:
+        return (r * np.sin(u), d * r * (1 - np.cos(u)), r * np.cos(u), d * r * np.sin(u),
+                -r * np.sin(u), d * r * np.cos(u))
+
+    s, x, y, psi, kappa = _dense_curve(duration, speed, 2 * np.pi * r, curve, 2000)
+    v = _speed_profile(kappa, speed, speed_profile, max_lateral_accel)
+    return _path_reference("circle", duration, s, x, y, psi, kappa, v)
+
+
+def figure_eight(duration: float, size: float = 40.0, speed: float = 10.0,
+                 speed_profile: str = "constant", max_lateral_accel: float = 4.0) -> Reference:
+    """A Gerono lemniscate x = a sin(u), y = a sin(u) cos(u), from the crossing point.
+
+    :param size: a, half the length of the eight [m]
+    :param speed: v_d (or its cap with ``speed_profile="curvature"``) [m/s]
+    """
+    if not (np.isfinite(size) and size > 0):
+        raise ValueError(f"size must be > 0 m, got {size!r}")
+    a = float(size)
+
+    def curve(u: np.ndarray) -> tuple[np.ndarray, ...]:
+        return (a * np.sin(u), 0.5 * a * np.sin(2 * u), a * np.cos(u), a * np.cos(2 * u),
+                -a * np.sin(u), -2 * a * np.sin(2 * u))
+
+    lap = float(np.sum(np.hypot(a * np.cos(np.linspace(0, 2 * np.pi, 4001)),
+                                a * np.cos(2 * np.linspace(0, 2 * np.pi, 4001)))) * 2 * np.pi / 4001)
+    s, x, y, psi, kappa = _dense_curve(duration, speed, lap, curve, 4000)
+    v = _speed_profile(kappa, speed, speed_profile, max_lateral_accel)
+    return _path_reference("figure_eight", duration, s, x, y, psi, kappa, v)
+
+
+def _smoothstep5(z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quintic 0->1 transition on [0, 1] and its first two derivatives (C2 at both ends)."""
+    z = np.clip(z, 0.0, 1.0)
+    return (10 * z**3 - 15 * z**4 + 6 * z**5, 30 * z**2 - 60 * z**3 + 30 * z**4,
+            60 * z - 180 * z**2 + 120 * z**3)
+
+
+def iso3888_2_centreline(x: np.ndarray, vehicle_width: float = 1.8) -> tuple[np.ndarray, ...]:
+    """Centreline y(x), y'(x), y''(x) of the ISO 3888-2 obstacle-avoidance lane change.
+
+    Sections: entry 12 m (lane width 1.1 w + 0.25), transition 13.5 m, offset lane 11 m (width
+    w + 1), transition 12.5 m, exit 12 m; the offset lane's right edge is 1 m left of the entry
+    lane's left edge. The centreline joins the lane centres by quintic (C2) transitions.
+    """
+    w = float(vehicle_width)
+    offset = (1.1 * w + 0.25) / 2 + 1.0 + (w + 1.0) / 2
+    x1, x2, x3, x4 = 12.0, 25.5, 36.5, 49.0
+    up, dup, ddup = _smoothstep5((x - x1) / (x2 - x1))
+    dn, ddn, dddn = _smoothstep5((x - x3) / (x4 - x3))
+    y = offset * (up - dn)
+    dy = offset * (dup / (x2 - x1) - ddn / (x4 - x3))
+    ddy = offset * (ddup / (x2 - x1) ** 2 - dddn / (x4 - x3) ** 2)
+    return y, dy, ddy
+
+
+def double_lane_change(duration: float, speed: float = 60.0 / 3.6, vehicle_width: float = 1.8,
+                       lead_in: float = 20.0, speed_profile: str = "constant",
+                       max_lateral_accel: float = 4.0) -> Reference:
+    """ISO 3888-2 double lane change, entered after a ``lead_in`` straight, then straight on.
+
+    :param speed: v_d [m/s] (default 60 km/h)
+    :param vehicle_width: w, sets the lane widths and the lateral offset [m]
+    :param lead_in: straight before the entry gate [m]
+    """
+    _check_speed(speed)
+    if not (np.isfinite(vehicle_width) and vehicle_width > 0):
+        raise ValueError(f"vehicle_width must be > 0 m, got {vehicle_width!r}")
+    length = speed * duration + lead_in + 100.0
+    xs = np.linspace(-lead_in, length, int(length / 0.05) + 1)
+    y, dy, ddy = iso3888_2_centreline(xs, vehicle_width)
+    s, x, yy, psi, kappa = _curve_geometry(xs, xs, y, np.ones_like(xs), dy, np.zeros_like(xs), ddy)
+    v = _speed_profile(kappa, speed, speed_profile, max_lateral_accel)
+    return _path_reference("double_lane_change", duration, s, x - x[0], yy, psi, kappa, v)
+
+
+def load_waypoints(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read waypoints from a CSV file: rows ``x,y`` or ``x,y,speed`` [m, m, m/s]; one optional
+    header line. Raises ValueError naming the file and line of the first bad row."""
+    rows: list[list[float]] = []
+    try:
+        with open(path, encoding="utf-8") as fh:
+            lines = fh.read().splitlines()
+    except OSError as exc:
+        raise ValueError(f"cannot read waypoint file {os.fspath(path)!r}: {exc.strerror}") from exc
+    for lineno, line in enumerate(lines, 1):
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        cells = [c.strip() for c in text.split(",")]
+        try:
+            values = [float(c) for c in cells]
+        except ValueError:
+            if not rows and lineno == 1:
+                continue  # a header line
+            raise ValueError(f"{os.fspath(path)}:{lineno}: not numbers: {text!r} "
+                             "(expected 'x,y' or 'x,y,speed')") from None
+        if len(values) not in (2, 3) or (rows and len(values) != len(rows[0])):
+            raise ValueError(f"{os.fspath(path)}:{lineno}: expected 2 or 3 columns like the first "
+                             f"row, got {len(values)}: {text!r}")
+        rows.append(values)
+    if not rows:
+        raise ValueError(f"waypoint file {os.fspath(path)!r} has no rows")
+    return np.array(rows)
+
+
+def waypoints(duration: float, points: Any = None, speed: float = 10.0, smoothing: float = 0.0,
+              speed_profile: str = "constant", max_lateral_accel: float = 4.0) -> Reference:
+    """A path through user waypoints, smoothed by a cubic spline, straight on past the last one.
+
+    :param points: (M, 2) array of x, y [m], or (M, 3) with a speed column [m/s], or the path of
+        a CSV file with such rows; M >= 4
+    :param speed: v_d, or its cap with ``speed_profile="curvature"`` (unused with a speed column) [m/s]
+    :param smoothing: ``s`` of :func:`scipy.interpolate.splprep` (0 interpolates the points) [m^2]
+    """
+    if points is None:
+        raise ValueError("scenario 'waypoints' needs points=: an (M, 2|3) array or a CSV file path")
+    if isinstance(points, (str, os.PathLike)):
+        pts = load_waypoints(points)
+    else:
+        try:
+            pts = np.asarray(points, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"waypoints points must be numbers, shape (M, 2) or (M, 3): {exc}") from None
+    if pts.ndim != 2 or pts.shape[1] not in (2, 3):
+        raise ValueError(f"waypoints points must have shape (M, 2) or (M, 3), got {pts.shape}")
+    if pts.shape[0] < 4:
+        raise ValueError(f"waypoints needs at least 4 points for a cubic spline, got {pts.shape[0]}")
+    if not np.all(np.isfinite(pts)):
+        bad = int(np.argwhere(~np.isfinite(pts))[0, 0])
+        raise ValueError(f"waypoints point {bad} is not finite: {pts[bad].tolist()}")
+    steps = np.hypot(*np.diff(pts[:, :2], axis=0).T)
+    if np.any(steps <= 1e-9):
+        bad = int(np.argmax(steps <= 1e-9))
+        raise ValueError(f"waypoints {bad} and {bad + 1} coincide: {pts[bad, :2].tolist()}")
+    if not (np.isfinite(smoothing) and smoothing >= 0):
+        raise ValueError(f"smoothing must be >= 0, got {smoothing!r}")
+    chord = np.concatenate([[0.0], np.cumsum(steps)])
+    tck, _ = splprep([pts[:, 0], pts[:, 1]], u=chord / chord[-1], s=float(smoothing), k=3)
+    u = np.linspace(0.0, 1.0, max(2000, int(chord[-1] / 0.05)))
+    x, y = splev(u, tck)
+    dx, dy = splev(u, tck, der=1)
+    ddx, ddy = splev(u, tck, der=2)
+    s, x, y, psi, kappa = _curve_geometry(u, np.asarray(x), np.asarray(y), np.asarray(dx),
+                                          np.asarray(dy), np.asarray(ddx), np.asarray(ddy))
+    if pts.shape[1] == 3:
+        if np.any(pts[:, 2] <= 0):
+            raise ValueError("waypoints speed column must be > 0 m/s everywhere")
+        v = np.interp(u, chord / chord[-1], pts[:, 2])
+    else:
+        v = _speed_profile(kappa, speed, speed_profile, max_lateral_accel)
+    # straight on along the final tangent, long enough for the whole duration
+    extra = float(v[-1]) * duration + 100.0
+    ext = np.linspace(0.0, extra, int(extra / 0.05) + 2)[1:]
+    s = np.concatenate([s, s[-1] + ext])
+    x = np.concatenate([x, x[-1] + ext * np.cos(psi[-1])])
+    y = np.concatenate([y, y[-1] + ext * np.sin(psi[-1])])
+    psi = np.concatenate([psi, np.full_like(ext, psi[-1])])
+    kappa = np.concatenate([kappa, np.zeros_like(ext)])
+    v = np.concatenate([v, np.full_like(ext, v[-1])])
+    return _path_reference("waypoints", duration, s, x, y, psi, kappa, v)
+
+
+SCENARIOS: dict[str, Callable[..., Reference]] = {
+    "sine_heading": sine_heading,
+    "constant_heading": constant_heading,
+    "circle": circle,
+    "double_lane_change": double_lane_change,
+    "figure_eight": figure_eight,
+    "waypoints": waypoints,
+}
+
+
+def scenario_options(name: str) -> tuple[str, ...]:
+    """The keyword options a scenario accepts."""
+    return tuple(p for p in inspect.signature(SCENARIOS[name]).parameters if p != "duration")
+
+
+def build_reference(name: str, duration: float, **options: Any) -> Reference:
+    """Build scenario ``name`` covering ``duration`` seconds of nominal travel.
+
+    Unknown scenarios and options raise ValueError naming the valid choices.
+    """
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIOS)}")
+    valid = scenario_options(name)
+    unknown = sorted(set(options) - set(valid))
+    if unknown:
+        raise ValueError(f"unknown option(s) {', '.join(map(repr, unknown))} for scenario {name!r}; "
+                         f"valid options: {', '.join(valid)}")
+    return SCENARIOS[name](duration, **options)

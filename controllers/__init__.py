@@ -1,0 +1,1 @@
+"""Scripted controllers (STSMC, FOPID, PID) acting as policies. Depends on agv_env only."""
