@@ -138,8 +138,8 @@ class VehicleParams:
     drag_area: float = 0.7
     air_density: float = 1.225
     width: float = 1.8
-    steer_servo_kp: float = 150.0
-    steer_servo_kd: float = 4.0
+    steer_servo_kp: float = 300.0
+    steer_servo_kd: float = 5.0
     steering: MotorParams = field(default=STEERING_MOTOR)
     drive: MotorParams = field(default=DRIVE_MOTOR)
 
