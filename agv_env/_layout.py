@@ -61,7 +61,8 @@ OBS_FIELDS: tuple[str, ...] = (
     "ref_yaw_accel",
     "ref_speed",
     "ref_accel",
-) + tuple(f"curvature_preview_{j}" for j in range(N_PREVIEW))
+    *(f"curvature_preview_{j}" for j in range(N_PREVIEW)),
+)
 OBS_INDEX: dict[str, int] = {name: i for i, name in enumerate(OBS_FIELDS)}
 N_OBS = len(OBS_FIELDS)
 

@@ -176,7 +176,8 @@ def _obs_noise(spec: Any) -> np.ndarray | None:
     if isinstance(spec, Mapping):
         for key, value in spec.items():
             if key not in L.OBS_INDEX:
-                raise ValueError(f"obs_noise: unknown observation field {key!r}; valid fields: {', '.join(L.OBS_FIELDS)}")
+                raise ValueError(f"obs_noise: unknown observation field {key!r}; "
+                                 f"valid fields: {', '.join(L.OBS_FIELDS)}")
             std[L.OBS_INDEX[key]] = _nonneg(f"obs_noise[{key!r}]", value)
     else:
         std[:] = _nonneg("obs_noise", spec)
@@ -264,7 +265,8 @@ class TrackingCore:
             return [self.params]
         out = []
         for pick in (0, 1):
-            out.append(dataclasses.replace(self.params, **{k: v[pick] for k, v in ranges.items()}))
+            values: dict[str, Any] = {k: v[pick] for k, v in ranges.items()}
+            out.append(dataclasses.replace(self.params, **values))
         return out
 
     # -- reset ----------------------------------------------------------------------------------
@@ -279,13 +281,14 @@ class TrackingCore:
         for row, rng in zip(rows.tolist(), rngs):
             p = self.params
             if ranges:
-                p = dataclasses.replace(p, **{k: float(rng.uniform(lo, hi)) for k, (lo, hi) in ranges.items()})
+                draws: dict[str, Any] = {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in ranges.items()}
+                p = dataclasses.replace(p, **draws)
                 new_params.append(p)
             self.env_params[row] = p
-            draws = rng.uniform(-1.0, 1.0, size=3)
-            lat = opts.get("lateral_offset", noise["lateral"] * draws[0])
-            head = opts.get("heading_offset", noise["heading"] * draws[1])
-            speed = opts.get("speed", self.reference.initial_speed + noise["speed"] * draws[2])
+            u = rng.uniform(-1.0, 1.0, size=3)
+            lat = opts.get("lateral_offset", noise["lateral"] * float(u[0]))
+            head = opts.get("heading_offset", noise["heading"] * float(u[1]))
+            speed = opts.get("speed", self.reference.initial_speed + noise["speed"] * float(u[2]))
             self._initial_state(row, p, lat, head, max(speed, 0.0))
         if ranges:
             self.P[rows] = pack_params(new_params, self.dt_sim)

@@ -82,7 +82,7 @@ def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     Uses the block exponential expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]].
     """
     n, m = a.shape[-1], b.shape[-1]
-    blk = np.zeros(a.shape[:-2] + (n + m, n + m))
+    blk = np.zeros((*a.shape[:-2], n + m, n + m))
     blk[..., :n, :n] = a * dt
     blk[..., :n, n:] = b * dt
     ex = scipy.linalg.expm(blk)

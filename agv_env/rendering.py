@@ -92,7 +92,8 @@ class Renderer:
             cx, cy = x + ax * c, y + ax * s
             cw, sw = math.cos(psi + steer), math.sin(psi + steer)
             seg = np.array([(cx - wheel * cw, cy - wheel * sw), (cx + wheel * cw, cy + wheel * sw)])
-            self.pg.draw.line(surf, (20, 20, 20), *self._to_px(seg, centre).tolist(), 5)
+            start, end = self._to_px(seg, centre).tolist()
+            self.pg.draw.line(surf, (20, 20, 20), start, end, 5)
 
     def _draw_strip(self, surf: Any, trail: Sequence[tuple[float, ...]]) -> None:
         pg = self.pg

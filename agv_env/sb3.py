@@ -55,7 +55,7 @@ class TrackingVecEnv(VecEnv):
         rows = np.arange(self.num_envs)
         opts = self._options[0] if self._options and all(o == self._options[0] for o in self._options) else None
         if opts is None and any(self._options):
-            for i in rows:
+            for i in range(self.num_envs):
                 core.reset_rows([i], [self._rngs[i]], self._options[i])
         else:
             core.reset_rows(rows, self._rngs, opts or None)
@@ -100,9 +100,9 @@ class TrackingVecEnv(VecEnv):
     def _indices(self, indices: VecEnvIndices) -> list[int]:
         if indices is None:
             return list(range(self.num_envs))
-        if isinstance(indices, int):
-            return [indices]
-        return list(indices)
+        if isinstance(indices, (int, np.integer)):
+            return [int(indices)]
+        return [int(i) for i in indices]
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         if attr_name == "params":

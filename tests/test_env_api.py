@@ -141,7 +141,8 @@ def test_params_object_and_replace() -> None:
     heavy = dataclasses.replace(VehicleParams.preset("thesis"), mass=2000.0)
     env = gym.make("agv_env/SineHeading-v0", params=heavy)
     assert env.unwrapped.params.mass == 2000.0
-    assert gym.make("agv_env/SineHeading-v0", params="thesis_perturbed").unwrapped.params.cornering_stiffness_front == 40000.0
+    perturbed = gym.make("agv_env/SineHeading-v0", params="thesis_perturbed").unwrapped.params
+    assert perturbed.cornering_stiffness_front == 40000.0
     with pytest.raises(ValueError, match="mass must be"):
         VehicleParams(mass=-1.0)
 

@@ -134,7 +134,7 @@ class TrackingEnv(gym.Env[np.ndarray, np.ndarray]):
     0.01
     """
 
-    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 100}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 100}  # noqa: RUF012
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         _check_render_mode(render_mode, RENDER_MODES)
@@ -142,7 +142,7 @@ class TrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         self._core = TrackingCore(1, self.config)
         self.params: VehicleParams = self.config["params"]
         self.render_mode = render_mode
-        self.metadata = {**self.metadata, "render_fps": int(round(self.config["control_frequency"]))}
+        self.metadata = {**self.metadata, "render_fps": round(self.config["control_frequency"])}
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = spaces.Box(self._core.obs_low, self._core.obs_high, dtype=np.float32)
         self._noise = self.config["obs_noise"]
@@ -233,7 +233,7 @@ class TrackingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     (8,)
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 100,
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100,  # noqa: RUF012
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any) -> None:
@@ -244,7 +244,7 @@ class TrackingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.num_envs = self._core.num_envs
         self.params: VehicleParams = self.config["params"]
         self.render_mode = render_mode
-        self.metadata = {**self.metadata, "render_fps": int(round(self.config["control_frequency"]))}
+        self.metadata = {**self.metadata, "render_fps": round(self.config["control_frequency"])}
         self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.single_observation_space = spaces.Box(self._core.obs_low, self._core.obs_high, dtype=np.float32)
@@ -305,7 +305,7 @@ class TrackingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         infos["_rewards"] = self._mask
         return infos
 
-    def render(self) -> np.ndarray | None:
+    def render(self) -> np.ndarray | None:  # type: ignore[override]
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
