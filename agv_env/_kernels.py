@@ -139,11 +139,14 @@ def body_derivatives(p, tyre, psi, vy, r, delta, vx):  # type: ignore[no-untyped
     m, iz, lf, lr = p[P_M], p[P_IZ], p[P_LF], p[P_LR]
     wheelbase = lf + lr
     cpsi, spsi = math.cos(psi), math.sin(psi)
-    tan_d = math.tan(delta)
-    # kinematic bicycle (eq. 3.4 with cos(beta) = Rbar/R, Rbar = L/tan(delta))
-    vy_k = vx * lr * tan_d / wheelbase
-    r_k = vx * tan_d / wheelbase
     w = min(max((vx - V_KIN_LOW) / (V_KIN_HIGH - V_KIN_LOW), 0.0), 1.0)
+    if w < 1.0:  # kinematic bicycle (eq. 3.4 with cos(beta) = Rbar/R, Rbar = L/tan(delta))
+        tan_d = math.tan(delta)
+        vy_k = vx * lr * tan_d / wheelbase
+        r_k = vx * tan_d / wheelbase
+    else:
+        vy_k = vy
+        r_k = r
     if w > 0.0:
         vxe = max(vx, V_KIN_LOW)
         if tyre == TYRE_LINEAR:  # thesis eqs. 3.21-3.22
@@ -258,6 +261,23 @@ def ref_interp(ref, f, col):  # type: ignore[no-untyped-def]
 
 
 @_jit
+def ref_index(ref, f):  # type: ignore[no-untyped-def]
+    """Row j and weight a with f = j + a, clamped to the table, for :func:`lerp`."""
+    last = ref.shape[0] - 1
+    if f <= 0.0:
+        return 0, 0.0
+    if f >= last:
+        return last - 1, 1.0
+    j = int(f)
+    return j, f - j
+
+
+@_jit
+def lerp(ref, j, a, col):  # type: ignore[no-untyped-def]
+    return ref[j, col] + a * (ref[j + 1, col] - ref[j, col])
+
+
+@_jit
 def project(ref, x, y, start, window):  # type: ignore[no-untyped-def]
     """Fractional index of the point of the polyline nearest to (x, y), by a local search.
 
@@ -317,18 +337,20 @@ def observe_one(i, s, ref, cfg, obs, out):  # type: ignore[no-untyped-def]
     x, y, psi, vy, r, vx = s[S_X], s[S_Y], s[S_PSI], s[S_VY], s[S_R], s[S_VX]
     f = project(ref, x, y, s[S_IDX], int(cfg[C_WINDOW]))
     s[S_IDX] = f
-    xp = ref_interp(ref, f, R_X)
-    yp = ref_interp(ref, f, R_Y)
-    psip = ref_interp(ref, f, R_PSI)
+    jp, ap = ref_index(ref, f)
+    xp = lerp(ref, jp, ap, R_X)
+    yp = lerp(ref, jp, ap, R_Y)
+    psip = lerp(ref, jp, ap, R_PSI)
     sp, cp = math.sin(psip), math.cos(psip)
     e_lat = -sp * (xp - x) + cp * (yp - y)
     if cfg[C_TIMING] == TIMING_TIME:
         base = s[S_K] * cfg[C_DTCTRL] / cfg[C_DTREF]
     else:
         base = f
-    psid = ref_interp(ref, base, R_PSI)
-    vd = ref_interp(ref, base, R_V)
-    psid_dot = ref_interp(ref, base, R_PSID)
+    jb, ab = ref_index(ref, base)
+    psid = lerp(ref, jb, ab, R_PSI)
+    vd = lerp(ref, jb, ab, R_V)
+    psid_dot = lerp(ref, jb, ab, R_PSID)
     e_psi = wrap_angle(psid - psi)
     e_v = vd - vx
     rel = psi - psip
@@ -344,9 +366,9 @@ def observe_one(i, s, ref, cfg, obs, out):  # type: ignore[no-untyped-def]
     o[8] = s[S_DELTA]
     o[9] = s[S_DRATE]
     o[10] = psid_dot
-    o[11] = ref_interp(ref, base, R_PSIDD)
+    o[11] = lerp(ref, jb, ab, R_PSIDD)
     o[12] = vd
-    o[13] = ref_interp(ref, base, R_VD)
+    o[13] = lerp(ref, jb, ab, R_VD)
     for j in range(N_PREVIEW):
         o[14 + j] = ref_interp(ref, base + cfg[C_PREVIEW + j], R_KAPPA)
     for j in range(o.shape[0]):
@@ -365,8 +387,8 @@ def observe_one(i, s, ref, cfg, obs, out):  # type: ignore[no-untyped-def]
     n[7] = e_psi
     n[8] = e_v
     n[9] = e_lat
-    n[10] = ref_interp(ref, base, R_X)
-    n[11] = ref_interp(ref, base, R_Y)
+    n[10] = lerp(ref, jb, ab, R_X)
+    n[11] = lerp(ref, jb, ab, R_Y)
     n[12] = wrap_angle(psid)
     n[13] = vd
     n[14] = s[S_US]

@@ -27,7 +27,8 @@ P_SBD = P_SAD + 9
 P_DAD = P_SBD + 3  # drive ZOH: Ad (2x2) over [i, w], Bd (2), Ed (2, load torque)
 P_DBD = P_DAD + 4
 P_DED = P_DBD + 2
-N_PARAMS = P_DED + 2
+P_DB = P_DED + 2  # drive motor viscous friction [N m s/rad]
+N_PARAMS = P_DB + 1
 
 # --- reference table R[k, :] on a uniform time grid --------------------------------------------
 R_X, R_Y, R_PSI, R_PSID, R_PSIDD, R_V, R_VD, R_KAPPA = 0, 1, 2, 3, 4, 5, 6, 7

@@ -276,51 +276,46 @@ class TrackingCore:
         rows = np.asarray(rows, dtype=np.int64)
         opts = _reset_options(options)
         ranges = self.cfg["randomize"]
-        noise = self.cfg["initial_noise"]
         new_params: list[VehicleParams] = []
-        for row, rng in zip(rows.tolist(), rngs):
-            p = self.params
+        u = np.empty((len(rows), 3))
+        for k, rng in enumerate(rngs):  # each vehicle draws from its own generator only
             if ranges:
-                draws: dict[str, Any] = {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in ranges.items()}
-                p = dataclasses.replace(p, **draws)
+                draws: dict[str, Any] = {key: float(rng.uniform(lo, hi)) for key, (lo, hi) in ranges.items()}
+                p = dataclasses.replace(self.params, **draws)
                 new_params.append(p)
-            self.env_params[row] = p
-            u = rng.uniform(-1.0, 1.0, size=3)
-            lat = opts.get("lateral_offset", noise["lateral"] * float(u[0]))
-            head = opts.get("heading_offset", noise["heading"] * float(u[1]))
-            speed = opts.get("speed", self.reference.initial_speed + noise["speed"] * float(u[2]))
-            self._initial_state(row, p, lat, head, max(speed, 0.0))
-        if ranges:
-            self.P[rows] = pack_params(new_params, self.dt_sim)
-        else:
-            self.P[rows] = self._base_row
+                self.env_params[int(rows[k])] = p
+            u[k] = rng.uniform(-1.0, 1.0, size=3)
+        self.P[rows] = pack_params(new_params, self.dt_sim) if ranges else self._base_row
+        noise = self.cfg["initial_noise"]
+        lat = opts.get("lateral_offset", noise["lateral"] * u[:, 0])
+        head = opts.get("heading_offset", noise["heading"] * u[:, 1])
+        speed = opts.get("speed", self.reference.initial_speed + noise["speed"] * u[:, 2])
+        self._initial_states(rows, lat, head, np.maximum(speed, 0.0))
         K.observe_rows(self.S, self.reference.table, self._c, rows, self.obs, self.out)
         self.rew[rows] = 0.0
         self.flags[rows] = False
 
-    def _initial_state(self, row: int, p: VehicleParams, lateral: float, heading: float,
-                       speed: float) -> None:
+    def _initial_states(self, rows: np.ndarray, lateral: Any, heading: Any, speed: Any) -> None:
+        """On the reference start, offset by ``lateral`` [m] and ``heading`` [rad], at ``speed``
+        [m/s], with the drive motor in the steady state that holds that speed."""
         ref = self.reference.table
-        psi0 = float(ref[0, L.R_PSI])
-        s = self.S[row]
-        s[:] = 0.0
-        s[L.S_X] = ref[0, L.R_X] - lateral * math.sin(psi0)
-        s[L.S_Y] = ref[0, L.R_Y] + lateral * math.cos(psi0)
-        s[L.S_PSI] = self.reference.initial_heading + heading
-        s[L.S_VX] = speed
-        d = p.drive
-        s[L.S_DW] = w = speed * d.gear_ratio / p.wheel_radius
-        # the drive current that holds this speed against the load, so the start is steady
-        load = (p.rolling_resistance * p.mass * GRAVITY * math.tanh(speed / K.V_ROLL)
-                + 0.5 * p.air_density * p.drag_area * speed**2) * p.wheel_radius / d.gear_ratio
-        s[L.S_DI] = i = (load + d.viscous_friction * w) / d.torque_constant
+        psi0 = ref[0, L.R_PSI]
+        p = self.P[rows]
+        s = np.zeros((len(rows), L.N_STATE))
+        s[:, L.S_X] = ref[0, L.R_X] - lateral * np.sin(psi0)
+        s[:, L.S_Y] = ref[0, L.R_Y] + lateral * np.cos(psi0)
+        s[:, L.S_PSI] = self.reference.initial_heading + heading
+        s[:, L.S_VX] = speed
+        s[:, L.S_DW] = w = speed * p[:, L.P_DN] / p[:, L.P_RW]
+        load = (p[:, L.P_CRR] * p[:, L.P_M] * GRAVITY * np.tanh(speed / K.V_ROLL)
+                + p[:, L.P_KAERO] * speed**2) * p[:, L.P_RW] / p[:, L.P_DN]
+        s[:, L.S_DI] = i = (load + p[:, L.P_DB] * w) / p[:, L.P_DKB]
         mode = self.cfg["action_mode"]
-        if mode == "voltage":
-            s[L.S_UD] = d.resistance * i + d.torque_constant * w
-            s[L.S_A1] = s[L.S_UD] / d.max_voltage
-        elif mode == "setpoint":
-            s[L.S_UD] = d.resistance * i + d.torque_constant * w
-            s[L.S_A1] = i / d.max_current
+        if mode != "ideal":
+            s[:, L.S_UD] = p[:, L.P_DR] * i + p[:, L.P_DKB] * w
+            # the previous action is the steady one, so the first control-rate term is fair
+            s[:, L.S_A1] = s[:, L.S_UD] / p[:, L.P_DV] if mode == "voltage" else i / p[:, L.P_DI]
+        self.S[rows] = s
 
     # -- step -----------------------------------------------------------------------------------
     def step(self, actions: np.ndarray, skip: np.ndarray | None = None) -> None:

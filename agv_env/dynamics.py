@@ -106,7 +106,7 @@ def pack_params(params: Sequence[VehicleParams], dt_sim: float) -> np.ndarray:
         out[k, L.P_SR], out[k, L.P_SKB], out[k, L.P_SN] = st.resistance, st.torque_constant, st.gear_ratio
         out[k, L.P_SV], out[k, L.P_SI] = st.max_voltage, st.max_current
         out[k, L.P_DR], out[k, L.P_DKB], out[k, L.P_DN] = dr.resistance, dr.torque_constant, dr.gear_ratio
-        out[k, L.P_DV], out[k, L.P_DI] = dr.max_voltage, dr.max_current
+        out[k, L.P_DV], out[k, L.P_DI], out[k, L.P_DB] = dr.max_voltage, dr.max_current, dr.viscous_friction
         a, b, _ = motor_state_space(st, with_angle=True)
         steer_a.append(a)
         steer_b.append(b[:, None])

@@ -169,15 +169,16 @@ class TrackingEnv(gym.Env[np.ndarray, np.ndarray]):
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         core = self._core
         core.step(action)
-        rewards = core.rew[0].tolist()
-        info = self._info()
+        values = core.out[0].tolist()
+        info = dict(zip(L.INFO_FIELDS, values))  # zip stops after the info fields
+        rewards = values[L.N_INFO:]
         info["rewards"] = dict(zip(L.REWARD_TERMS, rewards))
-        flags = core.flags[0]
+        terminated, truncated = core.flags[0].tolist()
         if self.render_mode is not None:
             self._record()
             if self.render_mode == "human":
                 self.render()
-        return self._observation(), sum(rewards), bool(flags[0]), bool(flags[1]), info
+        return self._observation(), sum(rewards), terminated, truncated, info
 
     def _observation(self) -> np.ndarray:
         obs = self._core.obs[0].copy()

@@ -1,0 +1,311 @@
+"""Environment speed and memory benchmark: every figure against its anchor, in one run.
+
+Defaults are the shipped ones (100 Hz control, full motor dynamics in voltage mode, random
+actions). Each rate is the median of ``--repeats`` runs; ratios compare figures measured in the
+same process, since shared machines are noisy. Prints a table and writes JSON (and a log-log PNG
+of env-steps/s against num_envs) under ``--out``.
+
+    python benchmarks/bench_env.py            # full run (about 2 minutes on 2 cores)
+    python benchmarks/bench_env.py --quick    # a smoke run with tiny step counts
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import agv_env  # noqa: F401  (registers the ids)
+
+ENV_ID = "agv_env/SineHeading-v0"
+
+
+@dataclass
+class Args:
+    repeats: int = 5
+    """repeats of each rate measurement (the median is reported)"""
+    single_steps: int = 20000
+    """steps per repeat for single envs"""
+    vector_seconds: float = 1.0
+    """approximate seconds per repeat for vector envs"""
+    out: str = "benchmarks/results"
+    """folder for bench_env.json and scaling.png"""
+    quick: bool = False
+    """tiny step counts: checks that the script runs, the figures mean little"""
+    scaling: tuple[int, ...] = (1, 16, 256, 4096, 65536)
+    """num_envs values of the scaling table"""
+
+
+def parse_args(argv: list[str] | None = None) -> Args:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--repeats", type=int, default=Args.repeats)
+    p.add_argument("--single-steps", type=int, default=Args.single_steps)
+    p.add_argument("--vector-seconds", type=float, default=Args.vector_seconds)
+    p.add_argument("--out", default=Args.out)
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--scaling", type=int, nargs="+", default=list(Args.scaling))
+    ns = p.parse_args(argv)
+    if ns.repeats < 1 or ns.single_steps < 1 or ns.vector_seconds <= 0 or any(n < 1 for n in ns.scaling):
+        p.error("--repeats, --single-steps, --scaling must be >= 1 and --vector-seconds > 0")
+    args = Args(ns.repeats, ns.single_steps, ns.vector_seconds, ns.out, ns.quick, tuple(ns.scaling))
+    if args.quick:
+        args.repeats, args.single_steps, args.vector_seconds = 1, 300, 0.05
+        args.scaling = tuple(n for n in args.scaling if n <= 4096)
+    return args
+
+
+# --- measurements ----------------------------------------------------------------------------
+class _Single:
+    """A single env under random actions, resetting when an episode ends."""
+
+    def __init__(self, make: Callable[[], gym.Env], steps: int) -> None:
+        self.env = make()
+        self.env.reset(seed=0)
+        self.env.action_space.seed(0)
+        self.actions = [self.env.action_space.sample() for _ in range(min(steps, 5000))]
+        self.steps = steps
+        self.run(200)  # warm up (JIT caches, the first-step checks of the wrappers)
+
+    def run(self, steps: int | None = None) -> float:
+        env, actions, n = self.env, self.actions, steps or self.steps
+        env.reset(seed=0)
+        t0 = time.perf_counter()
+        for k in range(n):
+            _, _, terminated, truncated, _ = env.step(actions[k % len(actions)])
+            if terminated or truncated:
+                env.reset()
+        return n / (time.perf_counter() - t0)
+
+
+class _Vector:
+    """A vector env under random actions (autoreset inside), sized to ``seconds`` per run."""
+
+    def __init__(self, make: Callable[[], Any], seconds: float) -> None:
+        self.envs = make()
+        self.envs.reset(seed=0)
+        self.envs.action_space.seed(0)
+        self.actions = [self.envs.action_space.sample() for _ in range(8)]
+        t0 = time.perf_counter()
+        self.envs.step(self.actions[0])  # warm up and size the run
+        self.steps = max(3, int(seconds / max(time.perf_counter() - t0, 1e-6)))
+
+    def run(self) -> float:
+        t0 = time.perf_counter()
+        for k in range(self.steps):
+            self.envs.step(self.actions[k % len(self.actions)])
+        return self.steps * self.envs.num_envs / (time.perf_counter() - t0)
+
+
+def interleaved(runners: dict[str, Any], repeats: int) -> dict[str, float]:
+    """Median rate of each runner over ``repeats`` rounds, the runners taking turns in every
+    round so that a figure and its anchor see the same machine load."""
+    rates: dict[str, list[float]] = {k: [] for k in runners}
+    for _ in range(repeats):
+        for name, runner in runners.items():
+            rates[name].append(runner.run())
+    return {k: statistics.median(v) for k, v in rates.items()}
+
+
+def cartpole_vector(num_envs: int) -> Any:
+    from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
+
+    return CartPoleVectorEnv(num_envs=num_envs)
+
+
+def lane_keeping() -> gym.Env:
+    import highway_env
+
+    gym.register_envs(highway_env)
+    return gym.make("lane-keeping-v0")
+
+
+_COLD_START = """
+import time
+t0 = time.perf_counter()
+import gymnasium as gym
+import agv_env
+env = gym.make("agv_env/SineHeading-v0")
+env.reset(seed=0)
+env.step(env.action_space.sample())
+print(time.perf_counter() - t0)
+"""
+
+_MEMORY = """
+import json, resource, sys, tracemalloc
+import numpy as np
+import gymnasium as gym
+import agv_env
+n = int(sys.argv[1])
+warm = gym.make_vec("agv_env/SineHeading-v0", num_envs=2)  # load the compiled kernels first
+warm.reset(seed=0); warm.step(warm.action_space.sample()); warm.close()
+def rss_mb():
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS"):
+                return int(line.split()[1]) / 1024
+before = rss_mb()
+tracemalloc.start()
+envs = gym.make_vec("agv_env/SineHeading-v0", num_envs=n)
+envs.reset(seed=0)
+a = envs.action_space.sample()
+for _ in range(100):
+    envs.step(a)
+_, peak = tracemalloc.get_traced_memory()
+tracemalloc.stop()
+print(json.dumps({"rss_before_mb": before, "rss_after_mb": rss_mb(), "tracemalloc_peak_mb": peak / 2**20,
+                  "process_peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def cold_start(repeats: int) -> dict[str, float]:
+    """Seconds from ``import`` to the first step in a fresh interpreter (JIT caches warm: one
+    discarded run first), and the whole process wall time."""
+    run = [sys.executable, "-c", _COLD_START]
+    subprocess.run(run, check=True, capture_output=True)
+    inside, wall = [], []
+    for _ in range(max(3, repeats)):
+        t0 = time.perf_counter()
+        res = subprocess.run(run, check=True, capture_output=True, text=True)
+        wall.append(time.perf_counter() - t0)
+        inside.append(float(res.stdout.strip().splitlines()[-1]))
+    return {"import_make_step_s": statistics.median(inside), "process_wall_s": statistics.median(wall)}
+
+
+def memory(num_envs: int) -> dict[str, float]:
+    res = subprocess.run([sys.executable, "-c", _MEMORY, str(num_envs)], check=True, capture_output=True, text=True)
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    out["vector_env_mb"] = out["rss_after_mb"] - out["rss_before_mb"]
+    return out
+
+
+def machine() -> dict[str, Any]:
+    import numba
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
+            "numba": numba.__version__, "gymnasium": gym.__version__, "numba_threads": numba.config.NUMBA_NUM_THREADS,
+            "platform": platform.platform()}
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write via a temporary file and rename, so a crash never leaves half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+
+
+def plot_scaling(rows: list[dict[str, float]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.5), dpi=120)
+    n = [r["num_envs"] for r in rows]
+    ax.loglog(n, [r["env_steps_per_s"] for r in rows], "o-", label=ENV_ID)
+    ax.set_xlabel("num_envs")
+    ax.set_ylabel("env-steps/s")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.set_title("gym.make_vec throughput (voltage mode, 100 Hz)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png")
+    os.close(fd)
+    fig.savefig(tmp)
+    os.replace(tmp, path)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    args = parse_args(argv)
+    out = Path(args.out)
+    reps = args.repeats
+    print(f"benchmarking {ENV_ID} (repeats={reps}, single steps={args.single_steps})", flush=True)
+    single = interleaved({"agv": _Single(lambda: gym.make(ENV_ID), args.single_steps),
+                          "pendulum": _Single(lambda: gym.make("Pendulum-v1"), args.single_steps),
+                          "lane": _Single(lane_keeping, max(50, args.single_steps // 20))}, reps)
+    agv, pendulum, lane = single["agv"], single["pendulum"], single["lane"]
+    vector = interleaved({"agv": _Vector(lambda: gym.make_vec(ENV_ID, num_envs=4096), args.vector_seconds),
+                          "cartpole": _Vector(lambda: cartpole_vector(4096), args.vector_seconds)}, reps)
+    vec, cart = vector["agv"], vector["cartpole"]
+    cold = cold_start(reps)
+    mem = memory(4096)
+    scaling = []
+    for n in args.scaling:
+        rate = interleaved({"agv": _Vector(lambda n=n: gym.make_vec(ENV_ID, num_envs=n), args.vector_seconds)},
+                           reps)["agv"]
+        scaling.append({"num_envs": n, "env_steps_per_s": rate})
+    figures = [
+        {"figure": "single env steps/s (gym.make)", "value": agv, "anchor": "Pendulum-v1 (gym.make)",
+         "anchor_value": pendulum, "ratio": agv / pendulum, "target": ">= 1.5x", "met": agv / pendulum >= 1.5},
+        {"figure": "4096-vector env-steps/s (gym.make_vec)", "value": vec, "anchor": "CartPoleVectorEnv 4096",
+         "anchor_value": cart, "ratio": vec / cart, "target": ">= 0.1x", "met": vec / cart >= 0.1},
+        {"figure": "single env steps/s", "value": agv, "anchor": "highway-env lane-keeping-v0",
+         "anchor_value": lane, "ratio": agv / lane, "target": ">= 5x", "met": agv / lane >= 5},
+        {"figure": "4096-vector env-steps/s", "value": vec, "anchor": "highway-env lane-keeping-v0",
+         "anchor_value": lane, "ratio": vec / lane, "target": ">= 300x", "met": vec / lane >= 300},
+        {"figure": "import + make + step, fresh process [s]", "value": cold["import_make_step_s"], "anchor": "-",
+         "anchor_value": None, "ratio": None, "target": "<= 1.5 s", "met": cold["import_make_step_s"] <= 1.5},
+        {"figure": "memory of the 4096-env vector env [MB]", "value": mem["vector_env_mb"], "anchor": "-",
+         "anchor_value": None, "ratio": None, "target": "<= 200 MB", "met": mem["vector_env_mb"] <= 200},
+    ]
+    result = {"machine": machine(), "args": {k: getattr(args, k) for k in Args.__dataclass_fields__},
+              "figures": figures, "cold_start": cold, "memory": mem, "scaling": scaling}
+    print(render_table(result))
+    write_atomic(out / "bench_env.json", json.dumps(result, indent=2))
+    plot_scaling(scaling, out / "scaling.png")
+    print(f"wrote {out / 'bench_env.json'} and {out / 'scaling.png'}")
+    return result
+
+
+def _fmt(v: float | None) -> str:
+    if v is None:
+        return "-"
+    if abs(v) >= 1000:
+        return f"{v:,.0f}"
+    return f"{v:.3g}"
+
+
+def render_table(result: dict[str, Any]) -> str:
+    m = result["machine"]
+    lines = [f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numba {m['numba']}", "",
+             "| figure | value | anchor | anchor value | ratio | target | met |",
+             "|---|---|---|---|---|---|---|"]
+    for f in result["figures"]:
+        ratio = "-" if f["ratio"] is None else f"{f['ratio']:.2f}x"
+        lines.append(f"| {f['figure']} | {_fmt(f['value'])} | {f['anchor']} | {_fmt(f['anchor_value'])} | {ratio} "
+                     f"| {f['target']} | {'yes' if f['met'] else 'NO'} |")
+    mem = result["memory"]
+    lines += ["", f"memory detail: process peak RSS {mem['process_peak_rss_mb']:.0f} MB (interpreter, numba, "
+              f"scipy included), tracemalloc peak {mem['tracemalloc_peak_mb']:.1f} MB",
+              f"cold start: whole process {result['cold_start']['process_wall_s']:.2f} s", "",
+              "| num_envs | env-steps/s |", "|---|---|"]
+    lines += [f"| {r['num_envs']} | {_fmt(r['env_steps_per_s'])} |" for r in result["scaling"]]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()
