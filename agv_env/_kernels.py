@@ -54,7 +54,9 @@ from agv_env._layout import (
     P_DN,
     P_DR,
     P_DV,
-    P_IZ,
+    P_INV_IZ,
+    P_INV_L,
+    P_INV_M,
     P_KAERO,
     P_KD,
     P_KP,
@@ -104,6 +106,8 @@ from agv_env.params import GRAVITY
 V_KIN_LOW = 0.5  # below this speed the bicycle is purely kinematic [m/s]
 V_KIN_HIGH = 1.5  # above this speed it is purely dynamic [m/s]
 TAU_KIN = 0.05  # relaxation of (vy, r) to their kinematic values at low speed [s]
+TWO_PI = 2.0 * math.pi
+INV_TWO_PI = 1.0 / TWO_PI
 V_ROLL = 0.1  # speed scale that smooths the sign of rolling resistance near standstill [m/s]
 
 _jit = njit(cache=True, nogil=True)
@@ -136,45 +140,49 @@ def drive_current_voltage(resistance, kb, gear, wheel_radius, vmax, torque_cmd, 
 @_jit
 def body_derivatives(p, tyre, psi, vy, r, delta, vx):  # type: ignore[no-untyped-def]
     """Time derivatives (X', Y', psi', vy', r') of the body-frame bicycle for one vehicle."""
-    m, iz, lf, lr = p[P_M], p[P_IZ], p[P_LF], p[P_LR]
-    wheelbase = lf + lr
+    lf, lr = p[P_LF], p[P_LR]
     cpsi, spsi = math.cos(psi), math.sin(psi)
-    w = min(max((vx - V_KIN_LOW) / (V_KIN_HIGH - V_KIN_LOW), 0.0), 1.0)
+    if vx >= V_KIN_HIGH:  # purely dynamic: the usual case, kept free of the blend
+        w = 1.0
+    else:
+        w = max((vx - V_KIN_LOW) / (V_KIN_HIGH - V_KIN_LOW), 0.0)
     if w < 1.0:  # kinematic bicycle (eq. 3.4 with cos(beta) = Rbar/R, Rbar = L/tan(delta))
         tan_d = math.tan(delta)
-        vy_k = vx * lr * tan_d / wheelbase
-        r_k = vx * tan_d / wheelbase
+        vy_k = vx * lr * tan_d * p[P_INV_L]
+        r_k = vx * tan_d * p[P_INV_L]
     else:
         vy_k = vy
         r_k = r
     if w > 0.0:
         vxe = max(vx, V_KIN_LOW)
+        inv = 1.0 / vxe
         if tyre == TYRE_LINEAR:  # thesis eqs. 3.21-3.22
-            slip_f = (vy + lf * r) / vxe
-            slip_r = (vy - lr * r) / vxe
-        else:  # eqs. 3.19-3.20
-            slip_f = math.atan2(vy + lf * r, vxe)
-            slip_r = math.atan2(vy - lr * r, vxe)
+            slip_f = (vy + lf * r) * inv
+            slip_r = (vy - lr * r) * inv
+        else:  # eqs. 3.19-3.20 (vxe > 0, so atan of the ratio is atan2)
+            slip_f = math.atan((vy + lf * r) * inv)
+            slip_r = math.atan((vy - lr * r) * inv)
         fyf = 2.0 * p[P_CF] * (delta - slip_f)  # eq. 3.15, two tyres per axle
         fyr = -2.0 * p[P_CR] * slip_r  # eq. 3.16
         if tyre == TYRE_SATURATED:
-            fzf = p[P_MU] * m * GRAVITY * lr / wheelbase
-            fzr = p[P_MU] * m * GRAVITY * lf / wheelbase
+            fz = p[P_MU] * p[P_M] * GRAVITY * p[P_INV_L]
+            fzf = fz * lr
+            fzr = fz * lf
             fyf = min(max(fyf, -fzf), fzf)
             fyr = min(max(fyr, -fzr), fzr)
-        dvy_d = (fyf + fyr) / m - vx * r  # eq. 3.13
-        dr_d = (lf * fyf - lr * fyr) / iz  # eq. 3.14
+        dvy_d = (fyf + fyr) * p[P_INV_M] - vx * r  # eq. 3.13
+        dr_d = (lf * fyf - lr * fyr) * p[P_INV_IZ]  # eq. 3.14
     else:
         dvy_d = 0.0
         dr_d = 0.0
+    if w == 1.0:
+        return vx * cpsi - vy * spsi, vx * spsi + vy * cpsi, r, dvy_d, dr_d
     # pose kinematics, blending the body velocity of the two models
     vy_b = w * vy + (1.0 - w) * vy_k
     r_b = w * r + (1.0 - w) * r_k
-    dx = vx * cpsi - vy_b * spsi
-    dy = vx * spsi + vy_b * cpsi
     dvy = w * dvy_d + (1.0 - w) * (vy_k - vy) / TAU_KIN
     dr = w * dr_d + (1.0 - w) * (r_k - r) / TAU_KIN
-    return dx, dy, r_b, dvy, dr
+    return vx * cpsi - vy_b * spsi, vx * spsi + vy_b * cpsi, r_b, dvy, dr
 
 
 @_jit
@@ -325,7 +333,7 @@ def project(ref, x, y, start, window):  # type: ignore[no-untyped-def]
 @_jit
 def wrap_angle(a):  # type: ignore[no-untyped-def]
     """Wrap to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+    return a - TWO_PI * math.floor((a + math.pi) * INV_TWO_PI)
 
 
 @_jit
@@ -485,6 +493,10 @@ def _step_impl(state, params, ref, cfg, action, skip, obs, out, flags):  # type:
         else:
             for j in range(N_INFO, N_INFO + N_REWARD):
                 rw[j] = 0.0
+        total = 0.0
+        for j in range(N_INFO, N_INFO + N_REWARD):
+            total += rw[j]
+        rw[N_INFO + N_REWARD] = total
         flags[i, 0] = (not finite) or abs(e_lat) > cfg[C_CORRIDOR]
         flags[i, 1] = s[S_K] >= cfg[C_HSTEPS]
     return -1

@@ -28,7 +28,8 @@ P_DAD = P_SBD + 3  # drive ZOH: Ad (2x2) over [i, w], Bd (2), Ed (2, load torque
 P_DBD = P_DAD + 4
 P_DED = P_DBD + 2
 P_DB = P_DED + 2  # drive motor viscous friction [N m s/rad]
-N_PARAMS = P_DB + 1
+P_INV_M, P_INV_IZ, P_INV_L = P_DB + 1, P_DB + 2, P_DB + 3  # 1/m, 1/Iz, 1/(lf + lr): multiply, not divide
+N_PARAMS = P_INV_L + 1
 
 # --- reference table R[k, :] on a uniform time grid --------------------------------------------
 R_X, R_Y, R_PSI, R_PSID, R_PSIDD, R_V, R_VD, R_KAPPA = 0, 1, 2, 3, 4, 5, 6, 7

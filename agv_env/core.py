@@ -252,9 +252,10 @@ class TrackingCore:
         self.env_params: list[VehicleParams] = [self.params] * n
         self.S = np.zeros((n, L.N_STATE))
         self.obs = np.zeros((n, L.N_OBS), dtype=np.float32)
-        self.out = np.zeros((n, L.N_INFO + L.N_REWARD))  # info fields, then reward terms
+        self.out = np.zeros((n, L.N_INFO + L.N_REWARD + 1))  # info fields, reward terms, reward
         self.info = self.out[:, :L.N_INFO]
-        self.rew = self.out[:, L.N_INFO:]
+        self.rew = self.out[:, L.N_INFO:L.N_INFO + L.N_REWARD]
+        self.reward = self.out[:, L.N_INFO + L.N_REWARD]
         self.flags = np.zeros((n, 2), dtype=np.bool_)
         self._no_skip = np.zeros(n, dtype=np.bool_)
         self._kernel = K.step_serial if n == 1 else K.step_parallel
@@ -292,7 +293,7 @@ class TrackingCore:
         speed = opts.get("speed", self.reference.initial_speed + noise["speed"] * u[:, 2])
         self._initial_states(rows, lat, head, np.maximum(speed, 0.0))
         K.observe_rows(self.S, self.reference.table, self._c, rows, self.obs, self.out)
-        self.rew[rows] = 0.0
+        self.out[rows, L.N_INFO:] = 0.0
         self.flags[rows] = False
 
     def _initial_states(self, rows: np.ndarray, lateral: Any, heading: Any, speed: Any) -> None:

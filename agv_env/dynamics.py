@@ -107,6 +107,7 @@ def pack_params(params: Sequence[VehicleParams], dt_sim: float) -> np.ndarray:
         out[k, L.P_SV], out[k, L.P_SI] = st.max_voltage, st.max_current
         out[k, L.P_DR], out[k, L.P_DKB], out[k, L.P_DN] = dr.resistance, dr.torque_constant, dr.gear_ratio
         out[k, L.P_DV], out[k, L.P_DI], out[k, L.P_DB] = dr.max_voltage, dr.max_current, dr.viscous_friction
+        out[k, L.P_INV_M], out[k, L.P_INV_IZ], out[k, L.P_INV_L] = 1.0 / p.mass, 1.0 / p.yaw_inertia, 1.0 / p.wheelbase
         a, b, _ = motor_state_space(st, with_angle=True)
         steer_a.append(a)
         steer_b.append(b[:, None])

@@ -72,7 +72,7 @@ class TrackingVecEnv(VecEnv):
             raise gym.error.ResetNeeded("call reset() before step()")
         core = self._core
         core.step(self._actions)
-        rewards = core.rew.sum(axis=1).astype(np.float32)
+        rewards = core.reward.astype(np.float32)
         terminated = core.flags[:, 0].copy()
         truncated = core.flags[:, 1].copy()
         dones = terminated | truncated

@@ -96,6 +96,10 @@ def test_drive_motor_step_matches_transfer_function() -> None:
     _, y = signal.step(signal.lti(num, den), T=np.concatenate([[0.0], t]))
     expected = 20.0 + du * y[1:] * p.wheel_radius / d.gear_ratio
     np.testing.assert_allclose(speed, expected, rtol=2e-6)
+    a, b, _ = motor_state_space(d, inertia=drive_inertia(p))
+    # superposition: the deviation from the steady state is the response to du from rest
+    sol = solve_ivp(lambda _t, x: a @ x + b * du, (0, 1), np.zeros(2), t_eval=t, rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(speed, 20.0 + sol.y[1] * p.wheel_radius / d.gear_ratio, rtol=2e-6)
 
 
 def test_drive_current_limit_and_voltage_saturation() -> None:

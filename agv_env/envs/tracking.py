@@ -171,14 +171,13 @@ class TrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         core.step(action)
         values = core.out[0].tolist()
         info = dict(zip(L.INFO_FIELDS, values))  # zip stops after the info fields
-        rewards = values[L.N_INFO:]
-        info["rewards"] = dict(zip(L.REWARD_TERMS, rewards))
+        info["rewards"] = dict(zip(L.REWARD_TERMS, values[L.N_INFO:]))
         terminated, truncated = core.flags[0].tolist()
         if self.render_mode is not None:
             self._record()
             if self.render_mode == "human":
                 self.render()
-        return self._observation(), sum(rewards), terminated, truncated, info
+        return self._observation(), values[-1], terminated, truncated, info
 
     def _observation(self) -> np.ndarray:
         obs = self._core.obs[0].copy()
@@ -279,7 +278,7 @@ class TrackingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if done.any():
             rows = np.flatnonzero(done)
             core.reset_rows(rows, [self._rngs[i] for i in rows])
-        rewards = core.rew.sum(axis=1)
+        rewards = core.reward.copy()
         terminated = core.flags[:, 0].copy()
         truncated = core.flags[:, 1].copy()
         self._autoreset = terminated | truncated

@@ -1,0 +1,43 @@
+"""The benchmark script runs end to end and writes its table (no timing is asserted)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_bench_env_quick_writes_json_and_png(tmp_path: Path) -> None:
+    res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_env.py"), "--quick", "--out", str(tmp_path),
+                          "--scaling", "1", "16"], capture_output=True, text=True, timeout=600, check=True)
+    assert "| figure | value | anchor" in res.stdout
+    data = json.loads((tmp_path / "bench_env.json").read_text())
+    names = [f["figure"] for f in data["figures"]]
+    assert len(names) == 6 and all(f["value"] > 0 for f in data["figures"])
+    assert [r["num_envs"] for r in data["scaling"]] == [1, 16]
+    assert (tmp_path / "scaling.png").stat().st_size > 1000
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_bench_env_rejects_bad_arguments() -> None:
+    res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_env.py"), "--repeats", "0"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "must be >= 1" in res.stderr
+
+
+def test_make_vec_sync_mode_wraps_single_envs_alike() -> None:
+    import agv_env  # noqa: F401
+
+    sync = gym.make_vec("agv_env/SineHeading-v0", num_envs=2, vectorization_mode="sync")
+    native = gym.make_vec("agv_env/SineHeading-v0", num_envs=2)
+    o1, _ = sync.reset(seed=3)
+    o2, _ = native.reset(seed=3)
+    np.testing.assert_array_equal(o1, o2)
+    a = np.full((2, 2), 0.1, np.float32)
+    np.testing.assert_array_equal(sync.step(a)[0], native.step(a)[0])
