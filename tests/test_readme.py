@@ -1,0 +1,18 @@
+"""The README's quick start runs as written."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def test_readme_quick_start_runs() -> None:
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    assert blocks, "README has no python example"
+    namespace: dict = {}
+    exec(compile(blocks[0], "README quick start", "exec"), namespace)
+    info = namespace["info"]
+    assert info["t"] > 1.0 and abs(info["lateral_error"]) < 4.0
+    assert namespace["batch_obs"].shape == (4096, 19)
