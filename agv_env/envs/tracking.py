@@ -38,7 +38,48 @@ def batch_rngs(seed: int | list[int | None] | None, n: int,
     return [old[i] if s is None else seeding.np_random(int(s))[0] for i, s in enumerate(seeds)]
 
 
-class TrackingEnv(gym.Env[np.ndarray, np.ndarray]):
+class _CoreOwner:
+    """What the single and the vector env share: the config, the batch core, the renderer."""
+
+    metadata: dict[str, Any]
+    render_mode: str | None
+
+    def _own_core(self, num_envs: int, render_mode: str | None, valid_modes: tuple[str, ...],
+                  kwargs: dict[str, Any]) -> None:
+        _check_render_mode(render_mode, valid_modes)
+        self.config = make_config(kwargs)
+        self._core = TrackingCore(num_envs, self.config)
+        self.params: VehicleParams = self.config["params"]
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": round(self.config["control_frequency"])}
+        self._noise = self.config["obs_noise"]
+        self._renderer: Any = None
+        self._trail: list[tuple[float, ...]] = []
+
+    @property
+    def reference(self) -> Any:
+        """The tabulated :class:`agv_env.references.Reference` in use."""
+        return self._core.reference
+
+    def _record(self) -> None:
+        """Remember sub-env 0's position and errors for the trail and the error strip."""
+        row = self._core.info[0]
+        self._trail.append((row[1], row[2], row[7], row[8]))
+
+    def _draw(self, mode: str) -> np.ndarray | None:
+        from agv_env.rendering import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self._core.reference, self.params, mode, self.metadata["render_fps"])
+        return self._renderer.draw(self._core.S[0], self._trail)
+
+    def _close_renderer(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     r"""An autonomous ground vehicle tracking a reference: dynamic bicycle plus DC motors.
 
     ## Description
@@ -137,22 +178,9 @@ class TrackingEnv(gym.Env[np.ndarray, np.ndarray]):
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 100}  # noqa: RUF012
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
-        _check_render_mode(render_mode, RENDER_MODES)
-        self.config = make_config(kwargs)
-        self._core = TrackingCore(1, self.config)
-        self.params: VehicleParams = self.config["params"]
-        self.render_mode = render_mode
-        self.metadata = {**self.metadata, "render_fps": round(self.config["control_frequency"])}
+        self._own_core(1, render_mode, RENDER_MODES, kwargs)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = spaces.Box(self._core.obs_low, self._core.obs_high, dtype=np.float32)
-        self._noise = self.config["obs_noise"]
-        self._renderer: Any = None
-        self._trail: list[tuple[float, ...]] = []
-
-    @property
-    def reference(self) -> Any:
-        """The tabulated :class:`agv_env.references.Reference` in use."""
-        return self._core.reference
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
@@ -191,28 +219,17 @@ class TrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         info["rewards"] = dict.fromkeys(L.REWARD_TERMS, 0.0)
         return info
 
-    def _record(self) -> None:
-        row = self._core.info[0]
-        self._trail.append((row[1], row[2], row[7], row[8]))
-
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human' to make")
             return None
-        from agv_env.rendering import Renderer
-
-        if self._renderer is None:
-            self._renderer = Renderer(self._core.reference, self.params, self.render_mode,
-                                      self.metadata["render_fps"])
-        return self._renderer.draw(self._core.S[0], self._trail)
+        return self._draw(self.render_mode)
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._close_renderer()
 
 
-class TrackingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
+class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     """``num_envs`` vehicles stepped together by one compiled kernel (no loop over sub-envs).
 
     The same contract as :class:`TrackingEnv` per sub-env, batched: observations (N, 19)
@@ -237,14 +254,9 @@ class TrackingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any) -> None:
-        _check_render_mode(render_mode, ("rgb_array",))
         kwargs.pop("max_episode_steps", None)  # gym.make_vec passes the spec's limit; horizon rules
-        self.config = make_config(kwargs)
-        self._core = TrackingCore(num_envs, self.config)
+        self._own_core(num_envs, render_mode, ("rgb_array",), kwargs)
         self.num_envs = self._core.num_envs
-        self.params: VehicleParams = self.config["params"]
-        self.render_mode = render_mode
-        self.metadata = {**self.metadata, "render_fps": round(self.config["control_frequency"])}
         self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.single_observation_space = spaces.Box(self._core.obs_low, self._core.obs_high, dtype=np.float32)
@@ -252,13 +264,6 @@ class TrackingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._rngs: list[np.random.Generator] | None = None
         self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
         self._mask = np.ones(self.num_envs, dtype=np.bool_)
-        self._noise = self.config["obs_noise"]
-        self._renderer: Any = None
-        self._trail: list[tuple[float, ...]] = []
-
-    @property
-    def reference(self) -> Any:
-        return self._core.reference
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
@@ -283,8 +288,9 @@ class TrackingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         truncated = core.flags[:, 1].copy()
         self._autoreset = terminated | truncated
         if self.render_mode is not None:
-            row = core.info[0]
-            self._trail.append((row[1], row[2], row[7], row[8]))
+            if done[0]:
+                self._trail = []
+            self._record()
         return self._observations(), rewards, terminated, truncated, self._infos(with_rewards=True)
 
     def _observations(self) -> np.ndarray:
@@ -309,14 +315,7 @@ class TrackingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
-        from agv_env.rendering import Renderer
-
-        if self._renderer is None:
-            self._renderer = Renderer(self._core.reference, self.params, "rgb_array",
-                                      self.metadata["render_fps"])
-        return self._renderer.draw(self._core.S[0], self._trail)
+        return self._draw("rgb_array")
 
     def close_extras(self, **kwargs: Any) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._close_renderer()
