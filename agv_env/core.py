@@ -44,7 +44,8 @@ def default_config() -> dict[str, Any]:
         "control_frequency": 100.0,  # policy rate [Hz]
         "physics_frequency": 200.0,  # simulation rate [Hz], rounded up to a multiple of the above
         "horizon": 20.0,  # episode length before truncation [s]
-        "max_lateral_error": 4.0,  # corridor half-width: terminate beyond it [m]
+        "max_lateral_error": None,  # corridor half-width: terminate beyond it [m]; None: the scenario's (4 m,
+        #                             25 m for the heading step)
         "randomize": None,  # None | True | {VehicleParams field: (low, high) absolute}
         "obs_noise": None,  # None | std for every field | {obs field: std}, in the field's unit
         "initial_noise": {"lateral": 0.1, "heading": 0.02, "speed": 0.5},  # uniform +- [m, rad, m/s]
@@ -92,6 +93,8 @@ def make_config(kwargs: Mapping[str, Any]) -> dict[str, Any]:
     cfg["params"] = resolve_params(cfg["params"])
     for key in ("control_frequency", "physics_frequency", "horizon", "max_lateral_error"):
         value = cfg[key]
+        if key == "max_lateral_error" and value is None:
+            continue
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
             raise ValueError(f"{key} must be a finite number > 0, got {value!r}")
         cfg[key] = float(value)
@@ -228,6 +231,8 @@ class TrackingCore:
         self.horizon_steps = horizon_steps
         duration = 1.5 * cfg["horizon"] + max(cfg["preview_times"]) + 2.0
         self.reference: Reference = build_reference(cfg["scenario"], duration, **cfg["scenario_options"])
+        if cfg["max_lateral_error"] is None:
+            cfg["max_lateral_error"] = self.reference.corridor
         c = np.zeros(L.N_CONFIG)
         c[L.C_MODE] = ACTION_MODES[cfg["action_mode"]]
         c[L.C_TYRE] = TYRE_MODELS[cfg["tyre_model"]]

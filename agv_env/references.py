@@ -42,6 +42,7 @@ class Reference:
     :param dt: grid step [s]
     :param timing: ``"time"`` (look up at the clock time) or ``"path"`` (at the projection)
     :param initial_heading: vehicle heading at reset [rad]
+    :param corridor: default ``max_lateral_error`` of the scenario [m]
     """
 
     name: str
@@ -49,6 +50,7 @@ class Reference:
     dt: float
     timing: str
     initial_heading: float
+    corridor: float = 4.0
 
     @property
     def initial_speed(self) -> float:
@@ -58,7 +60,7 @@ class Reference:
 
 def _heading_profile(name: str, duration: float, speed: float, psi: Callable[[np.ndarray], np.ndarray],
                      psid: Callable[[np.ndarray], np.ndarray], psidd: Callable[[np.ndarray], np.ndarray],
-                     initial_heading: float) -> Reference:
+                     initial_heading: float, corridor: float = 4.0) -> Reference:
     _check_speed(speed)
     n = int(np.ceil(duration / DT_REF)) + 1
     tf = np.arange((n - 1) * _FINE + 1) * (DT_REF / _FINE)
@@ -73,7 +75,7 @@ def _heading_profile(name: str, duration: float, speed: float, psi: Callable[[np
     table[:, L.R_PSIDD] = psidd(t)
     table[:, L.R_V] = speed
     table[:, L.R_KAPPA] = table[:, L.R_PSID] / speed
-    return Reference(name, table, DT_REF, "time", initial_heading)
+    return Reference(name, table, DT_REF, "time", initial_heading, corridor)
 
 
 def sine_heading(duration: float, amplitude: float | None = None, frequency: float = 1.0,
@@ -103,13 +105,15 @@ def constant_heading(duration: float, heading: float = np.pi / 8, speed: float =
                      initial_heading: float = 0.0) -> Reference:
     """Thesis Test Case 2: a heading step theta_d = ``heading`` from psi(0) = ``initial_heading``.
 
+    Its corridor is 25 m: turning pi/8 at 30 m/s within 1 g drifts about 8 m off the line.
+
     :param heading: theta_d [rad] (thesis: pi/8)
     :param speed: v_d [m/s]
     :param initial_heading: vehicle heading at reset [rad] (thesis: 0)
     """
     return _heading_profile("constant_heading", duration, speed,
                             lambda t: np.full_like(t, heading), np.zeros_like, np.zeros_like,
-                            float(initial_heading))
+                            float(initial_heading), corridor=25.0)
 
 
 # --- geometric paths ---------------------------------------------------------------------------

@@ -142,7 +142,7 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     ``speed`` [m/s] to set them exactly.
 
     ## Episode End
-    Terminated when |lateral_error| exceeds ``max_lateral_error`` (4 m) or the state is not
+    Terminated when |lateral_error| exceeds ``max_lateral_error`` (4 m; 25 m for the heading step) or the state is not
     finite; truncated after ``horizon`` seconds (20 s, 2000 steps at 100 Hz).
 
     ## Arguments

@@ -1,0 +1,239 @@
+"""Compiled, batched control laws (one row per env; one gain row per env or one for all).
+
+Each law produces a steering-angle demand [rad] and a drive-force demand [N] from the
+observation only; :func:`demands_to_action` maps them to the env's action for its mode, using the
+env's own servo and current-loop implementation in voltage mode.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from agv_env import _layout as L
+from agv_env._kernels import drive_current_voltage, steer_servo_voltage
+from agv_env.params import GRAVITY
+
+_jit = njit(cache=True, nogil=True)
+
+# observation columns used here
+O_HE, O_HER, O_SE, O_LAT, O_LATR = 0, 1, 2, 3, 4
+O_R, O_VY, O_V, O_DELTA, O_DRATE = 5, 6, 7, 8, 9
+O_PSIDD, O_AREF = 11, 13
+V_MIN_MODEL = 1.0  # speed floor in the model terms of the equivalent control [m/s]
+
+
+@_jit
+def force_limit(m, mode):  # type: ignore[no-untyped-def]
+    """Largest drive force the actuator chain can give [N]."""
+    if mode == L.MODE_IDEAL:
+        return m[L.P_M] * m[L.P_AMAX]
+    return m[L.P_DKB] * m[L.P_DI] * m[L.P_DN] / m[L.P_RW]
+
+
+@_jit
+def load_force(m, vx):  # type: ignore[no-untyped-def]
+    """The model's rolling resistance plus drag at speed vx [N]."""
+    return m[L.P_CRR] * m[L.P_M] * GRAVITY * math.tanh(vx / 0.1) + m[L.P_KAERO] * vx * abs(vx)
+
+
+@_jit
+def demands_to_action(mode, m, o, delta_cmd, force_cmd, out):  # type: ignore[no-untyped-def]
+    """Write the normalized action for (steering angle, drive force) demands into ``out``."""
+    dmax = m[L.P_DMAX]
+    if mode == L.MODE_IDEAL:
+        out[0] = delta_cmd / dmax
+        out[1] = force_cmd / (m[L.P_M] * m[L.P_AMAX])
+        return
+    torque = force_cmd * m[L.P_RW] / m[L.P_DN]  # drive rotor torque [N m]
+    if mode == L.MODE_SETPOINT:
+        out[0] = delta_cmd / dmax
+        out[1] = torque / (m[L.P_DKB] * m[L.P_DI])
+        return
+    us = steer_servo_voltage(m[L.P_KP], m[L.P_KD], m[L.P_SV], delta_cmd, o[O_DELTA], o[O_DRATE])
+    ud = drive_current_voltage(m[L.P_DR], m[L.P_DKB], m[L.P_DN], m[L.P_RW], m[L.P_DV], torque, o[O_V])
+    out[0] = us / m[L.P_SV]
+    out[1] = ud / m[L.P_DV]
+
+
+@_jit
+def guided_heading_error(o, k_lat):  # type: ignore[no-untyped-def]
+    """Heading error and its rate with lateral guidance: e = e_psi + atan(k_lat e_lat / v).
+
+    Steering the heading error to zero then also brings the lateral error down at about
+    ``k_lat`` [1/s]; k_lat = 0 is the thesis's heading-only loop.
+    """
+    if k_lat == 0.0:
+        return o[O_HE], o[O_HER]
+    v = max(o[O_V], V_MIN_MODEL)
+    q = k_lat * o[O_LAT] / v
+    return o[O_HE] + math.atan(q), o[O_HER] + k_lat * o[O_LATR] / v / (1.0 + q * q)
+
+
+@_jit
+def super_twisting(s, z, k1, k2, h, implicit):  # type: ignore[no-untyped-def]
+    """One step of the super-twisting law in the thesis's sign convention (eq. 3.82).
+
+    Returns (v, z_next): the wanted ds/dt, v = K1 sqrt|s| sgn(s) + z with z' = K2 sgn(s), and
+    the integral's next value. Stabilizing gains are negative. ``implicit``: the implicit
+    (backward Euler) discretization of Brogliato, Polyakov and Efimov (2020), which settles
+    exactly on s = 0 inside the band |s + h z| <= h^2 |K2| instead of chattering around it;
+    it needs K1 <= 0 < -K2 and falls back to the explicit one otherwise.
+    """
+    if implicit and k1 <= 0.0 and k2 < 0.0:
+        a1, a2 = -k1, -k2
+        w = s + h * z
+        if abs(w) <= h * h * a2:
+            sig = w / (h * h * a2)
+            root = 0.0
+        else:
+            sig = 1.0 if w > 0.0 else -1.0
+            root = 0.5 * (-h * a1 + math.sqrt(h * h * a1 * a1 + 4.0 * (abs(w) - h * h * a2)))
+        z_next = z - h * a2 * sig
+        return -a1 * root * sig + z_next, z_next
+    sig = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+    return k1 * math.sqrt(abs(s)) * sig + z, z + h * k2 * sig
+
+
+@_jit
+def stsmc_step(obs, gains, m, mode, dt, k_lat, implicit, mem, reset, act, dem):  # type: ignore[no-untyped-def]
+    """STSMC (thesis 3.48-3.86) per env; ``mem[i]`` = (z_heading, z_speed, integral of e_v).
+
+    Heading: s1 = C1 e + e' (eq. 3.48); s1' = f1 - b1 delta with the body model
+    (b1 = 2 C_af lf / Iz), delta = delta_eq - v1 / b1.
+    Speed: the same PD surface on the integral of the speed error, s2 = C2 int(e_v) + e_v, so that
+    the force demand has relative degree one; s2' = f2 - F/m, F = F_eq - m v2.
+    Anti-windup: an integral is held while its demand is saturated in the direction it pushes.
+    """
+    iz, lf, lr = m[L.P_IZ], m[L.P_LF], m[L.P_LR]
+    cf2, cr2, mass = 2.0 * m[L.P_CF], 2.0 * m[L.P_CR], m[L.P_M]
+    b1 = cf2 * lf / iz
+    dmax = m[L.P_DMAX]
+    fmax = force_limit(m, mode)
+    multi = gains.shape[0] > 1
+    for i in range(obs.shape[0]):
+        g = gains[i] if multi else gains[0]
+        c1, c2, k1, k2 = g[0], g[1], g[2], g[3]
+        mi = mem[i]
+        if reset[i]:
+            mi[0] = 0.0
+            mi[1] = 0.0
+            mi[2] = 0.0
+        o = obs[i]
+        e, e_dot = guided_heading_error(o, k_lat)
+        vy, r, vx = o[O_VY], o[O_R], o[O_V]
+        vxe = max(vx, V_MIN_MODEL)
+        # heading channel
+        s1 = c1 * e + e_dot
+        yaw_acc_free = (-cf2 * lf * (vy + lf * r) + cr2 * lr * (vy - lr * r)) / (iz * vxe)  # r' at delta = 0
+        delta_eq = (c1 * e_dot + o[O_PSIDD] - yaw_acc_free) / b1
+        v1, z1 = super_twisting(s1, mi[0], k1, k2, dt, implicit)
+        delta = delta_eq - v1 / b1
+        # speed channel
+        ev = o[O_SE]
+        s2 = c2 * mi[2] + ev
+        force_eq = mass * (c2 * ev + o[O_AREF]) + load_force(m, vx)
+        v2, z2 = super_twisting(s2, mi[1], k1, k2, dt, implicit)
+        force = force_eq - mass * v2
+        # saturation and anti-windup (a larger z lowers the demand: b > 0)
+        delta_c = min(max(delta, -dmax), dmax)
+        force_c = min(max(force, -fmax), fmax)
+        if not ((delta > dmax and z1 < mi[0]) or (delta < -dmax and z1 > mi[0])):
+            mi[0] = z1
+        if not ((force > fmax and z2 < mi[1]) or (force < -fmax and z2 > mi[1])):
+            mi[1] = z2
+        if not ((force > fmax and ev > 0.0) or (force < -fmax and ev < 0.0)):
+            mi[2] += ev * dt
+        dem[i, 0] = delta_c
+        dem[i, 1] = force_c
+        demands_to_action(mode, m, o, delta_c, force_c, act[i])
+
+
+@_jit
+def sos_step(sos, state, x):  # type: ignore[no-untyped-def]
+    """Advance a cascade of second-order sections (transposed direct form II) by one sample."""
+    y = x
+    for k in range(sos.shape[0]):
+        b0, b1, b2, a1, a2 = sos[k, 0], sos[k, 1], sos[k, 2], sos[k, 4], sos[k, 5]
+        out = b0 * y + state[k, 0]
+        state[k, 0] = b1 * y - a1 * out + state[k, 1]
+        state[k, 1] = b2 * y - a2 * out
+        y = out
+    return y
+
+
+@_jit
+def fopid_step(obs, gains, sos_int, sos_der, zi_der, gl_w, m, mode, dt, k_lat, use_gl,  # type: ignore[no-untyped-def]
+               integ, st_int, st_der, hist, hpos, reset, act, dem):
+    """FOPID (thesis 3.90-3.91) per env on both channels with one gain row (Kp, Ki, Kd, lam, mu):
+    u = Kp e + Ki s^(1-lam) [int e] + Kd s^mu e. The integral is a true integrator (no steady
+    error); s^(1-lam) and s^mu are the discretized Oustaloup sections of the gain row (or
+    Grünwald-Letnikov weights for the derivative with ``use_gl``). Channel 0 maps the heading
+    error to the steering angle [rad], channel 1 the speed error to an acceleration [m/s^2].
+    """
+    multi = gains.shape[0] > 1
+    dmax = m[L.P_DMAX]
+    amax = force_limit(m, mode) / m[L.P_M]
+    for i in range(obs.shape[0]):
+        row = i if multi else 0
+        kp, ki, kd = gains[row, 0], gains[row, 1], gains[row, 2]
+        o = obs[i]
+        n_hist = hist.shape[2]
+        pos = 0 if reset[i] else (hpos[i] + 1) % n_hist
+        e_head = guided_heading_error(o, k_lat)[0]
+        for c in range(2):
+            e = e_head if c == 0 else o[O_SE]
+            if reset[i]:
+                integ[i, c] = 0.0
+                st_int[i, c, :, :] = 0.0
+                for k in range(sos_der.shape[1]):  # the derivative starts in steady state: no kick
+                    st_der[i, c, k, 0] = zi_der[row, k, 0] * e
+                    st_der[i, c, k, 1] = zi_der[row, k, 1] * e
+                hist[i, c, :] = e
+            i_frac = sos_step(sos_int[row], st_int[i, c], integ[i, c])
+            if use_gl:
+                hist[i, c, pos] = e
+                acc = 0.0
+                for j in range(n_hist):
+                    acc += gl_w[row, j] * hist[i, c, (pos - j) % n_hist]
+                d_frac = acc / dt ** gains[row, 4]
+            else:
+                d_frac = sos_step(sos_der[row], st_der[i, c], e)
+            u = kp * e + ki * i_frac + kd * d_frac
+            lim = dmax if c == 0 else amax
+            uc = min(max(u, -lim), lim)
+            if not ((u > lim and e > 0.0) or (u < -lim and e < 0.0)):
+                integ[i, c] += e * dt
+            dem[i, c] = uc
+        hpos[i] = pos
+        dem[i, 1] *= m[L.P_M]
+        demands_to_action(mode, m, o, dem[i, 0], dem[i, 1], act[i])
+
+
+@_jit
+def pid_step(obs, gains, m, mode, dt, k_lat, mem, reset, act, dem):  # type: ignore[no-untyped-def]
+    """Integer-order PID per env, both channels, gains (Kp, Ki, Kd):
+    u = Kp e + Ki int e + Kd (e_k - e_{k-1}) / dt; ``mem[i]`` = (int e_heading, int e_speed,
+    previous e_heading, previous e_speed). Same channels and anti-windup as the FOPID."""
+    multi = gains.shape[0] > 1
+    dmax = m[L.P_DMAX]
+    amax = force_limit(m, mode) / m[L.P_M]
+    for i in range(obs.shape[0]):
+        g = gains[i] if multi else gains[0]
+        o = obs[i]
+        e_head = guided_heading_error(o, k_lat)[0]
+        for c in range(2):
+            e = e_head if c == 0 else o[O_SE]
+            if reset[i]:
+                mem[i, c] = 0.0
+                mem[i, 2 + c] = e
+            u = g[0] * e + g[1] * mem[i, c] + g[2] * (e - mem[i, 2 + c]) / dt
+            mem[i, 2 + c] = e
+            lim = dmax if c == 0 else amax
+            uc = min(max(u, -lim), lim)
+            if not ((u > lim and e > 0.0) or (u < -lim and e < 0.0)):
+                mem[i, c] += e * dt
+            dem[i, c] = uc
+        dem[i, 1] *= m[L.P_M]
+        demands_to_action(mode, m, o, dem[i, 0], dem[i, 1], act[i])
