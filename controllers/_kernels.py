@@ -166,41 +166,42 @@ def sos_step(sos, state, x):  # type: ignore[no-untyped-def]
 @_jit
 def fopid_step(obs, gains, sos_int, sos_der, zi_der, gl_w, m, mode, dt, k_lat, use_gl,  # type: ignore[no-untyped-def]
                integ, st_int, st_der, hist, hpos, reset, act, dem):
-    """FOPID (thesis 3.90-3.91) per env on both channels with one gain row (Kp, Ki, Kd, lam, mu):
-    u = Kp e + Ki s^(1-lam) [int e] + Kd s^mu e. The integral is a true integrator (no steady
-    error); s^(1-lam) and s^mu are the discretized Oustaloup sections of the gain row (or
-    Grünwald-Letnikov weights for the derivative with ``use_gl``). Channel 0 maps the heading
-    error to the steering angle [rad], channel 1 the speed error to an acceleration [m/s^2].
+    """FOPID (thesis 3.90-3.91) per env and channel, gains (Kp, Ki, Kd, lam, mu) per channel
+    (row layout: heading channel then speed channel): u = Kp e + Ki s^(1-lam) [int e] + Kd s^mu e.
+    The integral is a true integrator (no steady error); s^(1-lam) and s^mu are the discretized
+    Oustaloup sections of the row and channel (or Grünwald-Letnikov weights for the derivative
+    with ``use_gl``). Channel 0 maps the heading error to the steering angle [rad], channel 1 the
+    speed error to an acceleration [m/s^2].
     """
     multi = gains.shape[0] > 1
     dmax = m[L.P_DMAX]
     amax = force_limit(m, mode) / m[L.P_M]
+    n_hist = hist.shape[2]
     for i in range(obs.shape[0]):
         row = i if multi else 0
-        kp, ki, kd = gains[row, 0], gains[row, 1], gains[row, 2]
         o = obs[i]
-        n_hist = hist.shape[2]
         pos = 0 if reset[i] else (hpos[i] + 1) % n_hist
         e_head = guided_heading_error(o, k_lat)[0]
         for c in range(2):
+            g = 5 * c
             e = e_head if c == 0 else o[O_SE]
             if reset[i]:
                 integ[i, c] = 0.0
                 st_int[i, c, :, :] = 0.0
-                for k in range(sos_der.shape[1]):  # the derivative starts in steady state: no kick
-                    st_der[i, c, k, 0] = zi_der[row, k, 0] * e
-                    st_der[i, c, k, 1] = zi_der[row, k, 1] * e
+                for k in range(sos_der.shape[2]):  # the derivative starts in steady state: no kick
+                    st_der[i, c, k, 0] = zi_der[row, c, k, 0] * e
+                    st_der[i, c, k, 1] = zi_der[row, c, k, 1] * e
                 hist[i, c, :] = e
-            i_frac = sos_step(sos_int[row], st_int[i, c], integ[i, c])
+            i_frac = sos_step(sos_int[row, c], st_int[i, c], integ[i, c])
             if use_gl:
                 hist[i, c, pos] = e
                 acc = 0.0
                 for j in range(n_hist):
-                    acc += gl_w[row, j] * hist[i, c, (pos - j) % n_hist]
-                d_frac = acc / dt ** gains[row, 4]
+                    acc += gl_w[row, c, j] * hist[i, c, (pos - j) % n_hist]
+                d_frac = acc / dt ** gains[row, g + 4]
             else:
-                d_frac = sos_step(sos_der[row], st_der[i, c], e)
-            u = kp * e + ki * i_frac + kd * d_frac
+                d_frac = sos_step(sos_der[row, c], st_der[i, c], e)
+            u = gains[row, g] * e + gains[row, g + 1] * i_frac + gains[row, g + 2] * d_frac
             lim = dmax if c == 0 else amax
             uc = min(max(u, -lim), lim)
             if not ((u > lim and e > 0.0) or (u < -lim and e < 0.0)):
@@ -213,9 +214,9 @@ def fopid_step(obs, gains, sos_int, sos_der, zi_der, gl_w, m, mode, dt, k_lat, u
 
 @_jit
 def pid_step(obs, gains, m, mode, dt, k_lat, mem, reset, act, dem):  # type: ignore[no-untyped-def]
-    """Integer-order PID per env, both channels, gains (Kp, Ki, Kd):
-    u = Kp e + Ki int e + Kd (e_k - e_{k-1}) / dt; ``mem[i]`` = (int e_heading, int e_speed,
-    previous e_heading, previous e_speed). Same channels and anti-windup as the FOPID."""
+    """Integer-order PID per env and channel, gains (Kp, Ki, Kd) per channel (heading, then
+    speed): u = Kp e + Ki int e + Kd (e_k - e_{k-1}) / dt; ``mem[i]`` = (int e_heading,
+    int e_speed, previous e_heading, previous e_speed). Same channels and anti-windup as FOPID."""
     multi = gains.shape[0] > 1
     dmax = m[L.P_DMAX]
     amax = force_limit(m, mode) / m[L.P_M]
@@ -228,7 +229,7 @@ def pid_step(obs, gains, m, mode, dt, k_lat, mem, reset, act, dem):  # type: ign
             if reset[i]:
                 mem[i, c] = 0.0
                 mem[i, 2 + c] = e
-            u = g[0] * e + g[1] * mem[i, c] + g[2] * (e - mem[i, 2 + c]) / dt
+            u = g[3 * c] * e + g[3 * c + 1] * mem[i, c] + g[3 * c + 2] * (e - mem[i, 2 + c]) / dt
             mem[i, 2 + c] = e
             lim = dmax if c == 0 else amax
             uc = min(max(u, -lim), lim)

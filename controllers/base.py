@@ -33,6 +33,8 @@ class ScriptedController:
     """
 
     GAIN_NAMES: ClassVar[tuple[str, ...]] = ()
+    #: a gain set shared by both channels, expanded to GAIN_NAMES (heading values, then speed)
+    SHARED_NAMES: ClassVar[tuple[str, ...]] = ()
     PRESET_FILE: ClassVar[str] = ""
 
     def __init__(self, gains: Any, *, action_mode: str = "voltage", params: str | VehicleParams = "thesis",
@@ -55,21 +57,25 @@ class ScriptedController:
 
     # -- construction helpers -------------------------------------------------------------------
     def _gain_array(self, gains: Any) -> np.ndarray:
-        names = self.GAIN_NAMES
+        names, shared = self.GAIN_NAMES, self.SHARED_NAMES
+        accepted = f"{', '.join(names)}" + (f" (or shared: {', '.join(shared)})" if shared else "")
         if isinstance(gains, Mapping):
-            unknown = sorted(set(gains) - set(names))
-            missing = [n for n in names if n not in gains]
+            use = shared if shared and set(gains) == set(shared) else names
+            unknown = sorted(set(gains) - set(use))
+            missing = [n for n in use if n not in gains]
             if unknown or missing:
-                raise ValueError(f"{type(self).__name__} gains need exactly {', '.join(names)}; "
+                raise ValueError(f"{type(self).__name__} gains need exactly {accepted}; "
                                  f"unknown: {unknown or 'none'}, missing: {missing or 'none'}")
-            gains = [gains[n] for n in names]
+            gains = [gains[n] for n in use]
         try:
             arr = np.array(gains, dtype=np.float64, ndmin=2)
         except (TypeError, ValueError):
-            raise ValueError(f"{type(self).__name__} gains must be numbers ({', '.join(names)})") from None
+            raise ValueError(f"{type(self).__name__} gains must be numbers: {accepted}") from None
+        if shared and arr.ndim == 2 and arr.shape[1] == len(shared):
+            arr = np.concatenate([arr, arr], axis=1)  # the thesis's one set for both channels
         if arr.ndim != 2 or arr.shape[1] != len(names):
-            raise ValueError(f"{type(self).__name__} gains must have {len(names)} values ({', '.join(names)}) "
-                             f"per row, got shape {np.shape(gains)}")
+            raise ValueError(f"{type(self).__name__} gains must have {len(names)} values per row: {accepted}; "
+                             f"got shape {np.shape(gains)}")
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{type(self).__name__} gains must be finite, got {arr.tolist()}")
         self._check_gains(arr)

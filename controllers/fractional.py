@@ -14,13 +14,14 @@ with unit gain, times (d wh / b)^a (d s^2 + b wh s) / (d (1 - a) s^2 + b wh s + 
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
 
 __all__ = [
     "FOMCON_BAND",
     "discrete_operator",
+    "discrete_operators",
     "grunwald_weights",
     "oustaloup_zpk",
+    "sos_steady_state",
 ]
 
 FOMCON_BAND = (1e-3, 1e3)  # FOMCON's default approximation band [rad/s]
@@ -64,22 +65,81 @@ def oustaloup_zpk(alpha: float, band: tuple[float, float] = FOMCON_BAND, order: 
 def discrete_operator(alpha: float, dt: float, band: tuple[float, float] = FOMCON_BAND, order: int = 5,
                       refined: bool = True) -> np.ndarray:
     """Second-order sections (``scipy.signal`` ``sos`` layout, (n_sections, 6)) of s^alpha
-    sampled every ``dt`` seconds.
+    sampled every ``dt`` seconds; see :func:`discrete_operators`."""
+    return discrete_operators(np.array([alpha]), dt, band, order, refined)[0]
+
+
+def discrete_operators(alphas: np.ndarray, dt: float, band: tuple[float, float] = FOMCON_BAND, order: int = 5,
+                       refined: bool = True) -> np.ndarray:
+    """Second-order sections of s^alpha for every order in ``alphas`` at once: (..., n_sections, 6).
 
     Integer orders are exact: alpha = 0 is the identity, alpha = 1 the backward difference
-    (1 - z^-1)/dt. Otherwise the (refined) Oustaloup filter is mapped by Tustin's rule; keep
-    ``wh`` below the Nyquist frequency pi/dt, where the approximation still means something.
+    (1 - z^-1)/dt (padded with identity sections). Otherwise each factor of the (refined)
+    Oustaloup filter is mapped by Tustin's rule s = (2/dt)(1 - z^-1)/(1 + z^-1) in closed form,
+    first-order factors paired into biquads. Keep ``wh`` below the Nyquist frequency pi/dt.
     """
-    _check(alpha, band, order)
+    a = np.asarray(alphas, dtype=float)
+    for alpha in a.ravel():
+        _check(float(alpha), band, order)
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be > 0 s, got {dt!r}")
-    if alpha == 0.0:
-        return np.array([[1.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
-    if alpha == 1.0:
-        return np.array([[1.0 / dt, -1.0 / dt, 0.0, 1.0, 0.0, 0.0]])
-    z, p, k = oustaloup_zpk(alpha, band, order, refined)
-    zd, pd, kd = signal.bilinear_zpk(z, p, k, fs=1.0 / dt)
-    return signal.zpk2sos(zd, pd, kd)
+    wb, wh = band
+    c = 2.0 / dt
+    k = np.arange(-order, order + 1)
+    n2 = 2 * order + 1
+    ai = a[..., None]
+    zeros = wb * (wh / wb) ** ((k + order + 0.5 * (1 - ai)) / n2)  # factors (s + zeros) / (s + poles)
+    poles = wb * (wh / wb) ** ((k + order + 0.5 * (1 + ai)) / n2)
+    # Tustin of (s + w): (c + w) + (w - c) z^-1
+    num1 = np.stack([c + zeros, zeros - c], -1)
+    den1 = np.stack([c + poles, poles - c], -1)
+    gain = np.where(refined, (REFINED_D * wh / REFINED_B) ** a, wh**a)
+    sections = []
+    for j in range(0, n2, 2):  # pair first-order factors into biquads
+        if j + 1 < n2:
+            num = _polymul1(num1[..., j, :], num1[..., j + 1, :])
+            den = _polymul1(den1[..., j, :], den1[..., j + 1, :])
+        else:
+            num = np.concatenate([num1[..., j, :], np.zeros((*a.shape, 1))], -1)
+            den = np.concatenate([den1[..., j, :], np.zeros((*a.shape, 1))], -1)
+        sections.append((num, den))
+    if refined:  # (d s^2 + b wh s) / (d (1 - a) s^2 + b wh s + d a)
+        b_, d_ = REFINED_B, REFINED_D
+        one = np.ones_like(a)
+        sections.append((_tustin2(d_ * one, b_ * wh * one, 0.0 * one, c),
+                         _tustin2(d_ * (1 - a), b_ * wh * one, d_ * a, c)))
+    nums = np.stack([s[0] for s in sections], -2)
+    dens = np.stack([s[1] for s in sections], -2)
+    nums = nums / dens[..., :1]
+    dens = dens / dens[..., :1]
+    nums[..., 0, :] *= gain[..., None]
+    sos = np.concatenate([nums, dens], -1)
+    identity = np.zeros(sos.shape[-2:])
+    identity[:, 0] = identity[:, 3] = 1.0
+    diff = identity.copy()
+    diff[0, :3] = [1.0 / dt, -1.0 / dt, 0.0]
+    sos = np.where((a == 0.0)[..., None, None], identity, sos)
+    return np.where((a == 1.0)[..., None, None], diff, sos)
+
+
+def _polymul1(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(p0 + p1 x)(q0 + q1 x) -> three coefficients, batched."""
+    return np.stack([p[..., 0] * q[..., 0], p[..., 0] * q[..., 1] + p[..., 1] * q[..., 0], p[..., 1] * q[..., 1]], -1)
+
+
+def _tustin2(n2: np.ndarray, n1: np.ndarray, n0: np.ndarray, c: float) -> np.ndarray:
+    """n2 s^2 + n1 s + n0 with s = c (1 - z^-1)/(1 + z^-1), times (1 + z^-1)^2, in powers of z^-1."""
+    return np.stack([n2 * c * c + n1 * c + n0, 2 * (n0 - n2 * c * c), n2 * c * c - n1 * c + n0], -1)
+
+
+def sos_steady_state(sos: np.ndarray) -> np.ndarray:
+    """Transposed-direct-form-II states of a cascade at rest under a unit constant input:
+    (..., n_sections, 2), like ``scipy.signal.sosfilt_zi`` but batched."""
+    b0, b1, b2, a1, a2 = (sos[..., j] for j in (0, 1, 2, 4, 5))
+    g = (b0 + b1 + b2) / (1.0 + a1 + a2)  # DC gain of each section
+    x = np.cumprod(np.concatenate([np.ones((*g.shape[:-1], 1)), g[..., :-1]], -1), -1)  # input of each section
+    y = g * x
+    return np.stack([(b1 + b2) * x - (a1 + a2) * y, b2 * x - a2 * y], -1)
 
 
 def grunwald_weights(alpha: float, memory: int) -> np.ndarray:
