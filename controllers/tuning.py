@@ -69,8 +69,7 @@ def rollout_costs(controller: ScriptedController, **env_kwargs: Any) -> dict[str
         if failed.any():
             ended[failed] = (k + 1) * core.dt
             alive &= ~failed
-            if not alive.any():
-                heading, speed = heading[: k + 2], speed[: k + 2]
+            if not alive.any():  # the rest stays zero, as for any candidate that failed earlier
                 break
     t = np.arange(heading.shape[0]) * core.dt
     horizon = steps * core.dt

@@ -1,0 +1,91 @@
+"""GA/PSO tuning, the ITAE rollout and the ``agv tune`` command (small populations)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controllers import PID, STSMC
+from controllers.tuning import BOUNDS, population_costs, rollout_costs, tune
+from train.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_rollout_costs_rank_good_and_unstable_gains() -> None:
+    good = STSMC.presets()["default"]["gains"]
+    gains = np.array([[good[k] for k in STSMC.GAIN_NAMES], [0.5, 0.5, 50.0, 50.0]])  # positive K: destabilizing
+    res = rollout_costs(STSMC(gains))
+    assert np.isinf(res["terminated_at"][0]) and np.isfinite(res["terminated_at"][1])
+    assert np.all(np.isfinite(res["cost"])) and res["cost"][1] > 100 * res["cost"][0]
+    # the batched population equals candidates run one by one
+    single = [rollout_costs(STSMC(g))["cost"][0] for g in gains]
+    np.testing.assert_allclose(res["cost"], single, rtol=1e-12)
+
+
+def test_population_costs_validates_the_controller_name() -> None:
+    with pytest.raises(ValueError, match="valid choices: stsmc, fopid, pid"):
+        population_costs("lqr", np.zeros((2, 3)))
+
+
+@pytest.mark.parametrize("method", ["ga", "pso"])
+def test_tune_small_population_improves_and_respects_bounds(method: str) -> None:
+    seen = []
+    res = tune("pid", method, pop=6, gens=3, seed=1, progress=seen.append, horizon=4.0)
+    assert [r["gen"] for r in seen] == [1, 2, 3] and res["history"] == seen
+    assert res["history"][-1]["best_so_far"] <= res["history"][0]["best"]
+    lo, hi = BOUNDS["pid"]
+    assert all(lo[i] <= v <= hi[i] for i, v in enumerate(res["gains"].values()))
+    assert set(res["gains"]) == set(PID.GAIN_NAMES) and res["evaluations"] >= 18
+    again = tune("pid", method, pop=6, gens=3, seed=1, horizon=4.0)
+    assert again["gains"] == res["gains"]  # seeded
+
+
+def test_tune_shared_gains_and_bad_arguments() -> None:
+    res = tune("fopid", "ga", pop=4, gens=2, seed=0, shared_gains=True, horizon=2.0)
+    assert list(res["gains"]) == ["Kp", "Ki", "Kd", "lam", "mu"]
+    with pytest.raises(ValueError, match="valid choices: ga, pso"):
+        tune("pid", "de")
+    with pytest.raises(ValueError, match="pop must be an integer >= 2"):
+        tune("pid", "ga", pop=1)
+    with pytest.raises(ValueError, match="shared_gains applies to fopid, pid"):
+        tune("stsmc", "ga", shared_gains=True)
+
+
+def test_agv_tune_cli_writes_json_with_history_command_and_seed(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    out = tmp_path / "gains.json"
+    argv = ["tune", "--controller", "stsmc", "--method", "pso", "--pop", "4", "--gens", "2", "--seed", "3",
+            "--out", str(out)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "gen   1/2  best" in printed and "gen   2/2" in printed
+    data = json.loads(out.read_text())
+    assert data["command"].startswith("agv tune --controller stsmc") and data["seed"] == 3
+    assert len(data["history"]) == 2 and data["wall_time_s"] > 0 and set(data["gains"]) == {"C1", "C2", "K1", "K2"}
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_agv_tune_cli_rejects_bad_input(tmp_path: Path) -> None:
+    run = [sys.executable, "-m", "train.cli", "tune", "--method", "ga", "--out", str(tmp_path / "x.json")]
+    res = subprocess.run([*run, "--controller", "lqr"], capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 2 and "invalid choice: 'lqr'" in res.stderr
+    res = subprocess.run([*run, "--controller", "pid", "--pop", "1"], capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 2 and "must be >= 2" in res.stderr
+    res = subprocess.run([*run, "--controller", "pid", "--action-mode", "torque"], capture_output=True, text=True,
+                         cwd=ROOT)
+    assert res.returncode == 2 and "valid choices: voltage, setpoint, ideal" in res.stderr
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_bench_tuning_smoke(tmp_path: Path) -> None:
+    res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_tuning.py"), "--pop", "4", "--gens", "2",
+                          "--controllers", "pid", "--out", str(tmp_path)], capture_output=True, text=True, cwd=ROOT,
+                         timeout=600, check=True)
+    assert "| pid | ga | 4x2 |" in res.stdout
+    rows = json.loads((tmp_path / "bench_tuning.json").read_text())["rows"]
+    assert [r["method"] for r in rows] == ["ga", "pso"] and all(r["wall_time_s"] > 0 for r in rows)
