@@ -21,6 +21,7 @@ install: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_env.py
 	$(BIN)/python benchmarks/bench_tuning.py
+	$(BIN)/python benchmarks/controller_report.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check agv_env controllers train tests benchmarks

@@ -41,3 +41,13 @@ def test_make_vec_sync_mode_wraps_single_envs_alike() -> None:
     np.testing.assert_array_equal(o1, o2)
     a = np.full((2, 2), 0.1, np.float32)
     np.testing.assert_array_equal(sync.step(a)[0], native.step(a)[0])
+
+
+def test_controller_report_smoke(tmp_path: Path) -> None:
+    res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "controller_report.py"), "--horizon", "1",
+                          "--presets", "default", "--out", str(tmp_path)], capture_output=True, text=True,
+                         timeout=600, check=True, cwd=ROOT)
+    assert "| stsmc | default | 10/10 |" in res.stdout and "explicit" in res.stdout
+    data = json.loads((tmp_path / "controllers.json").read_text())
+    assert [r["controller"] for r in data["results"]] == ["stsmc", "fopid", "pid"]
+    assert (tmp_path / "controllers.md").read_text().startswith("mode voltage")

@@ -8,11 +8,13 @@ from pathlib import Path
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
-def test_readme_quick_start_runs() -> None:
+def test_readme_examples_run() -> None:
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
     assert blocks, "README has no python example"
     namespace: dict = {}
-    exec(compile(blocks[0], "README quick start", "exec"), namespace)
+    for k, block in enumerate(blocks):  # later blocks build on earlier ones, as a reader would run them
+        exec(compile(block, f"README python block {k}", "exec"), namespace)
     info = namespace["info"]
     assert info["t"] > 1.0 and abs(info["lateral_error"]) < 4.0
     assert namespace["batch_obs"].shape == (4096, 19)
+    assert namespace["mean_reward"] > 0
