@@ -283,14 +283,16 @@ class TrackingCore:
         opts = _reset_options(options)
         ranges = self.cfg["randomize"]
         new_params: list[VehicleParams] = []
-        u = np.empty((len(rows), 3))
+        unit = []
         for k, rng in enumerate(rngs):  # each vehicle draws from its own generator only
             if ranges:
                 draws: dict[str, Any] = {key: float(rng.uniform(lo, hi)) for key, (lo, hi) in ranges.items()}
                 p = dataclasses.replace(self.params, **draws)
                 new_params.append(p)
                 self.env_params[int(rows[k])] = p
-            u[k] = rng.uniform(-1.0, 1.0, size=3)
+            unit.append(rng.random(3))
+        # 2 r - 1 is what rng.uniform(-1, 1) computes, bit for bit, at half the cost per call
+        u = 2.0 * np.array(unit).reshape(len(rows), 3) - 1.0
         self.P[rows] = pack_params(new_params, self.dt_sim) if ranges else self._base_row
         noise = self.cfg["initial_noise"]
         lat = opts.get("lateral_offset", noise["lateral"] * u[:, 0])

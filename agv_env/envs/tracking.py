@@ -301,13 +301,12 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
         return obs
 
     def _infos(self, with_rewards: bool) -> dict[str, Any]:
-        info_arr = self._core.info
+        snap = self._core.out.copy()  # one contiguous copy; the fields are views into it
         infos: dict[str, Any] = {}
         for k, name in enumerate(L.INFO_FIELDS):
-            infos[name] = info_arr[:, k].copy()
+            infos[name] = snap[:, k]
             infos["_" + name] = self._mask
-        rew = self._core.rew
-        infos["rewards"] = {name: rew[:, k].copy() for k, name in enumerate(L.REWARD_TERMS)}
+        infos["rewards"] = {name: snap[:, L.N_INFO + k] for k, name in enumerate(L.REWARD_TERMS)}
         infos["_rewards"] = self._mask
         return infos
 
