@@ -6,7 +6,6 @@ the same core with N > 1; none of them loops over sub-envs in Python when steppi
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
@@ -18,7 +17,7 @@ from agv_env import _kernels as K
 from agv_env import _layout as L
 from agv_env.dynamics import lateral_stiffness_bound, pack_params
 from agv_env.params import GRAVITY, VehicleParams, resolve_params
-from agv_env.references import Reference, build_reference, scenario_options
+from agv_env.references import SCENARIOS, Reference, build_reference, scenario_options
 
 ACTION_MODES = {"voltage": L.MODE_VOLTAGE, "setpoint": L.MODE_SETPOINT, "ideal": L.MODE_IDEAL}
 TYRE_MODELS = {"atan": L.TYRE_ATAN, "linear": L.TYRE_LINEAR, "saturated": L.TYRE_SATURATED}
@@ -73,8 +72,8 @@ def make_config(kwargs: Mapping[str, Any]) -> dict[str, Any]:
     scenario = kwargs.get("scenario", cfg["scenario"])
     if "config" in kwargs:
         raise ValueError("pass configuration keys as keyword arguments, not config=")
-    if not isinstance(scenario, str) or scenario not in _scenario_names():
-        raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {', '.join(_scenario_names())}")
+    if not isinstance(scenario, str) or scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {', '.join(SCENARIOS)}")
     valid_opts = scenario_options(scenario)
     for key, value in kwargs.items():
         if key == "scenario_options":
@@ -120,12 +119,6 @@ def make_config(kwargs: Mapping[str, Any]) -> dict[str, Any]:
     cfg["randomize"] = _randomize_ranges(cfg["randomize"], cfg["params"])
     cfg["obs_noise"] = _obs_noise(cfg["obs_noise"])
     return cfg
-
-
-def _scenario_names() -> tuple[str, ...]:
-    from agv_env.references import SCENARIOS
-
-    return tuple(SCENARIOS)
 
 
 def _choice(key: str, value: Any, valid: Mapping[str, int]) -> None:
@@ -343,10 +336,6 @@ class TrackingCore:
         if bad >= 0:
             raise ValueError(f"action {a[bad].tolist()} of env {bad} is not finite; actions must be "
                              "finite (values outside [-1, 1] are clipped); nothing was stepped")
-
-    def snapshot(self) -> dict[str, Any]:
-        """A deep copy of the mutable state (for tests and checkpoints)."""
-        return copy.deepcopy({"S": self.S, "P": self.P, "obs": self.obs})
 
 
 def _reset_options(options: Mapping[str, Any] | None) -> dict[str, float]:

@@ -272,7 +272,7 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
         self._core.reset_rows(np.arange(self.num_envs), self._rngs, options)
         self._autoreset[:] = False
         self._trail = []
-        return self._observations(), self._infos(with_rewards=False)
+        return self._observations(), self._infos()
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if self._rngs is None:
@@ -291,7 +291,7 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
             if done[0]:
                 self._trail = []
             self._record()
-        return self._observations(), rewards, terminated, truncated, self._infos(with_rewards=True)
+        return self._observations(), rewards, terminated, truncated, self._infos()
 
     def _observations(self) -> np.ndarray:
         obs = self._core.obs.copy()
@@ -300,7 +300,7 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
             np.clip(obs, self._core.obs_low, self._core.obs_high, out=obs)
         return obs
 
-    def _infos(self, with_rewards: bool) -> dict[str, Any]:
+    def _infos(self) -> dict[str, Any]:
         snap = self._core.out.copy()  # one contiguous copy; the fields are views into it
         infos: dict[str, Any] = {}
         for k, name in enumerate(L.INFO_FIELDS):
