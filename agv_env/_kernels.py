@@ -15,6 +15,7 @@ import types
 
 from numba import njit, prange
 
+from agv_env import _layout as L
 from agv_env._layout import (
     C_CORRIDOR,
     C_DTCTRL,
@@ -234,10 +235,16 @@ def steering_motor_substep(p, s, u):  # type: ignore[no-untyped-def]
 
 
 @_jit
+def resistance_force(mass, rolling, k_aero, vx):  # type: ignore[no-untyped-def]
+    """Rolling resistance plus aerodynamic drag opposing speed vx [N] (math.tanh, not np.tanh:
+    the same libm call compiled and interpreted, so the two agree to the last bit)."""
+    return rolling * mass * GRAVITY * math.tanh(vx / V_ROLL) + k_aero * vx * abs(vx)
+
+
+@_jit
 def drive_load_torque(p, vx):  # type: ignore[no-untyped-def]
     """Rolling resistance plus aerodynamic drag, reflected to the drive rotor [N m]."""
-    force = p[P_CRR] * p[P_M] * GRAVITY * math.tanh(vx / V_ROLL) + p[P_KAERO] * vx * abs(vx)
-    return force * p[P_RW] / p[P_DN]
+    return resistance_force(p[P_M], p[P_CRR], p[P_KAERO], vx) * p[P_RW] / p[P_DN]
 
 
 @_jit
@@ -256,19 +263,6 @@ def drive_motor_substep(p, s, u):  # type: ignore[no-untyped-def]
 # Reference lookup and projection (DESIGN sec. 4)
 # ---------------------------------------------------------------------------------------------
 @_jit
-def ref_interp(ref, f, col):  # type: ignore[no-untyped-def]
-    """Linear interpolation of column ``col`` at fractional index ``f`` (clamped to the table)."""
-    last = ref.shape[0] - 1
-    if f <= 0.0:
-        return ref[0, col]
-    if f >= last:
-        return ref[last, col]
-    j = int(f)
-    a = f - j
-    return ref[j, col] + a * (ref[j + 1, col] - ref[j, col])
-
-
-@_jit
 def ref_index(ref, f):  # type: ignore[no-untyped-def]
     """Row j and weight a with f = j + a, clamped to the table, for :func:`lerp`."""
     last = ref.shape[0] - 1
@@ -283,6 +277,13 @@ def ref_index(ref, f):  # type: ignore[no-untyped-def]
 @_jit
 def lerp(ref, j, a, col):  # type: ignore[no-untyped-def]
     return ref[j, col] + a * (ref[j + 1, col] - ref[j, col])
+
+
+@_jit
+def ref_interp(ref, f, col):  # type: ignore[no-untyped-def]
+    """Linear interpolation of column ``col`` at fractional index ``f`` (clamped to the table)."""
+    j, a = ref_index(ref, f)
+    return lerp(ref, j, a, col)
 
 
 @_jit
@@ -363,44 +364,44 @@ def observe_one(i, s, ref, cfg, obs, out):  # type: ignore[no-untyped-def]
     e_v = vd - vx
     rel = psi - psip
     o = obs[i]
-    o[0] = e_psi
-    o[1] = psid_dot - r
-    o[2] = e_v
-    o[3] = e_lat
-    o[4] = -vx * math.sin(rel) - vy * math.cos(rel)
-    o[5] = r
-    o[6] = vy
-    o[7] = vx
-    o[8] = s[S_DELTA]
-    o[9] = s[S_DRATE]
-    o[10] = psid_dot
-    o[11] = lerp(ref, jb, ab, R_PSIDD)
-    o[12] = vd
-    o[13] = lerp(ref, jb, ab, R_VD)
+    o[L.O_HEADING_ERROR] = e_psi
+    o[L.O_HEADING_ERROR_RATE] = psid_dot - r
+    o[L.O_SPEED_ERROR] = e_v
+    o[L.O_LATERAL_ERROR] = e_lat
+    o[L.O_LATERAL_ERROR_RATE] = -vx * math.sin(rel) - vy * math.cos(rel)
+    o[L.O_YAW_RATE] = r
+    o[L.O_LATERAL_VELOCITY] = vy
+    o[L.O_SPEED] = vx
+    o[L.O_STEER_ANGLE] = s[S_DELTA]
+    o[L.O_STEER_RATE] = s[S_DRATE]
+    o[L.O_REF_YAW_RATE] = psid_dot
+    o[L.O_REF_YAW_ACCEL] = lerp(ref, jb, ab, R_PSIDD)
+    o[L.O_REF_SPEED] = vd
+    o[L.O_REF_ACCEL] = lerp(ref, jb, ab, R_VD)
     for j in range(N_PREVIEW):
-        o[14 + j] = ref_interp(ref, base + cfg[C_PREVIEW + j], R_KAPPA)
+        o[L.O_PREVIEW + j] = ref_interp(ref, base + cfg[C_PREVIEW + j], R_KAPPA)
     for j in range(o.shape[0]):
         v = o[j]
         if v != v:  # NaN never leaves the env: the step is flagged terminated instead
             v = 0.0
         o[j] = min(max(v, cfg[C_LO + j]), cfg[C_HI + j])
     n = out[i]
-    n[0] = s[S_K] * cfg[C_DTCTRL]
-    n[1] = x
-    n[2] = y
-    n[3] = wrap_angle(psi)
-    n[4] = vx
-    n[5] = r
-    n[6] = s[S_DELTA]
-    n[7] = e_psi
-    n[8] = e_v
-    n[9] = e_lat
-    n[10] = lerp(ref, jb, ab, R_X)
-    n[11] = lerp(ref, jb, ab, R_Y)
-    n[12] = wrap_angle(psid)
-    n[13] = vd
-    n[14] = s[S_US]
-    n[15] = s[S_UD]
+    n[L.I_T] = s[S_K] * cfg[C_DTCTRL]
+    n[L.I_X] = x
+    n[L.I_Y] = y
+    n[L.I_HEADING] = wrap_angle(psi)
+    n[L.I_SPEED] = vx
+    n[L.I_YAW_RATE] = r
+    n[L.I_STEER_ANGLE] = s[S_DELTA]
+    n[L.I_HEADING_ERROR] = e_psi
+    n[L.I_SPEED_ERROR] = e_v
+    n[L.I_LATERAL_ERROR] = e_lat
+    n[L.I_X_REF] = lerp(ref, jb, ab, R_X)
+    n[L.I_Y_REF] = lerp(ref, jb, ab, R_Y)
+    n[L.I_HEADING_REF] = wrap_angle(psid)
+    n[L.I_SPEED_REF] = vd
+    n[L.I_U_STEER] = s[S_US]
+    n[L.I_U_DRIVE] = s[S_UD]
     return e_lat
 
 
@@ -485,8 +486,9 @@ def _step_impl(state, params, ref, cfg, action, skip, obs, out, flags):  # type:
         rw = out[i]
         if finite:
             rw[N_INFO] = -cfg[C_W_LAT] * e_lat * e_lat
-            rw[N_INFO + 1] = -cfg[C_W_HEAD] * o[0] * o[0]
-            rw[N_INFO + 2] = -cfg[C_W_SPEED] * o[2] * o[2]
+            e_psi, e_v = o[L.O_HEADING_ERROR], o[L.O_SPEED_ERROR]  # float32: a product, not ** 2, is
+            rw[N_INFO + 1] = -cfg[C_W_HEAD] * e_psi * e_psi  # typed alike compiled and interpreted
+            rw[N_INFO + 2] = -cfg[C_W_SPEED] * e_v * e_v
             rw[N_INFO + 3] = -cfg[C_W_EFFORT] * (a0 * a0 + a1 * a1)
             rw[N_INFO + 4] = -cfg[C_W_RATE] * (da0 * da0 + da1 * da1)
             rw[N_INFO + 5] = cfg[C_W_ALIVE]

@@ -67,6 +67,14 @@ OBS_FIELDS: tuple[str, ...] = (
 )
 OBS_INDEX: dict[str, int] = {name: i for i, name in enumerate(OBS_FIELDS)}
 N_OBS = len(OBS_FIELDS)
+O_HEADING_ERROR, O_HEADING_ERROR_RATE = OBS_INDEX["heading_error"], OBS_INDEX["heading_error_rate"]
+O_SPEED_ERROR, O_LATERAL_ERROR = OBS_INDEX["speed_error"], OBS_INDEX["lateral_error"]
+O_LATERAL_ERROR_RATE, O_YAW_RATE = OBS_INDEX["lateral_error_rate"], OBS_INDEX["yaw_rate"]
+O_LATERAL_VELOCITY, O_SPEED = OBS_INDEX["lateral_velocity"], OBS_INDEX["speed"]
+O_STEER_ANGLE, O_STEER_RATE = OBS_INDEX["steer_angle"], OBS_INDEX["steer_rate"]
+O_REF_YAW_RATE, O_REF_YAW_ACCEL = OBS_INDEX["ref_yaw_rate"], OBS_INDEX["ref_yaw_accel"]
+O_REF_SPEED, O_REF_ACCEL = OBS_INDEX["ref_speed"], OBS_INDEX["ref_accel"]
+O_PREVIEW = OBS_INDEX["curvature_preview_0"]
 
 INFO_FIELDS: tuple[str, ...] = (
     "t", "x", "y", "heading", "speed", "yaw_rate", "steer_angle",
@@ -74,6 +82,13 @@ INFO_FIELDS: tuple[str, ...] = (
     "x_ref", "y_ref", "heading_ref", "speed_ref", "u_steer", "u_drive",
 )
 N_INFO = len(INFO_FIELDS)
+INFO_INDEX: dict[str, int] = {name: i for i, name in enumerate(INFO_FIELDS)}
+I_T, I_X, I_Y, I_HEADING, I_SPEED = (INFO_INDEX[k] for k in ("t", "x", "y", "heading", "speed"))
+I_YAW_RATE, I_STEER_ANGLE = INFO_INDEX["yaw_rate"], INFO_INDEX["steer_angle"]
+I_HEADING_ERROR, I_SPEED_ERROR = INFO_INDEX["heading_error"], INFO_INDEX["speed_error"]
+I_LATERAL_ERROR, I_X_REF, I_Y_REF = INFO_INDEX["lateral_error"], INFO_INDEX["x_ref"], INFO_INDEX["y_ref"]
+I_HEADING_REF, I_SPEED_REF = INFO_INDEX["heading_ref"], INFO_INDEX["speed_ref"]
+I_U_STEER, I_U_DRIVE = INFO_INDEX["u_steer"], INFO_INDEX["u_drive"]
 
 REWARD_TERMS: tuple[str, ...] = ("lateral", "heading", "speed", "effort", "rate", "alive")
 N_REWARD = len(REWARD_TERMS)

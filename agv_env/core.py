@@ -16,7 +16,7 @@ import numpy as np
 from agv_env import _kernels as K
 from agv_env import _layout as L
 from agv_env.dynamics import lateral_stiffness_bound, pack_params
-from agv_env.params import GRAVITY, VehicleParams, resolve_params
+from agv_env.params import VehicleParams, resolve_params
 from agv_env.references import SCENARIOS, Reference, build_reference, scenario_options
 
 ACTION_MODES = {"voltage": L.MODE_VOLTAGE, "setpoint": L.MODE_SETPOINT, "ideal": L.MODE_IDEAL}
@@ -308,8 +308,9 @@ class TrackingCore:
         s[:, L.S_PSI] = self.reference.initial_heading + heading
         s[:, L.S_VX] = speed
         s[:, L.S_DW] = w = speed * p[:, L.P_DN] / p[:, L.P_RW]
-        load = (p[:, L.P_CRR] * p[:, L.P_M] * GRAVITY * np.tanh(speed / K.V_ROLL)
-                + p[:, L.P_KAERO] * speed**2) * p[:, L.P_RW] / p[:, L.P_DN]
+        speeds = np.broadcast_to(speed, (len(rows),))
+        force = [K.resistance_force(*args) for args in zip(p[:, L.P_M], p[:, L.P_CRR], p[:, L.P_KAERO], speeds)]
+        load = np.array(force) * p[:, L.P_RW] / p[:, L.P_DN]
         s[:, L.S_DI] = i = (load + p[:, L.P_DB] * w) / p[:, L.P_DKB]
         mode = self.cfg["action_mode"]
         if mode != "ideal":
@@ -336,6 +337,14 @@ class TrackingCore:
         if bad >= 0:
             raise ValueError(f"action {a[bad].tolist()} of env {bad} is not finite; actions must be "
                              "finite (values outside [-1, 1] are clipped); nothing was stepped")
+
+
+def info_dict(values: list[float]) -> dict[str, Any]:
+    """One vehicle's ``info`` from its row of :attr:`TrackingCore.out` (as a list): the info
+    fields as plain floats and ``rewards``, the named reward terms."""
+    info: dict[str, Any] = dict(zip(L.INFO_FIELDS, values))  # zip stops after the info fields
+    info["rewards"] = dict(zip(L.REWARD_TERMS, values[L.N_INFO:]))
+    return info
 
 
 def _reset_options(options: Mapping[str, Any] | None) -> dict[str, float]:

@@ -15,7 +15,6 @@ single env seeded with s + i.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -23,8 +22,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from agv_env import _layout as L
-from agv_env.core import TrackingCore, make_config
+from agv_env.core import TrackingCore, info_dict, make_config
 from agv_env.envs.tracking import batch_rngs
 
 
@@ -52,14 +50,12 @@ class TrackingVecEnv(VecEnv):
         seeds = self._seeds if any(s is not None for s in self._seeds) else None
         self._rngs = batch_rngs(seeds, self.num_envs, self._rngs)
         core = self._core
-        rows = np.arange(self.num_envs)
-        opts = self._options[0] if self._options and all(o == self._options[0] for o in self._options) else None
-        if opts is None and any(self._options):
+        if all(o == self._options[0] for o in self._options):
+            core.reset_rows(np.arange(self.num_envs), self._rngs, self._options[0] or None)
+        else:  # set_options gave sub-envs different options
             for i in range(self.num_envs):
-                core.reset_rows([i], [self._rngs[i]], self._options[i])
-        else:
-            core.reset_rows(rows, self._rngs, opts or None)
-        self.reset_infos = self._info_dicts(rows)
+                core.reset_rows([i], [self._rngs[i]], self._options[i] or None)
+        self.reset_infos = self._info_dicts()
         self._reset_seeds()
         self._reset_options()
         return core.obs.copy()
@@ -76,7 +72,7 @@ class TrackingVecEnv(VecEnv):
         terminated = core.flags[:, 0].copy()
         truncated = core.flags[:, 1].copy()
         dones = terminated | truncated
-        infos = self._info_dicts(range(self.num_envs)) if self.full_info else [{} for _ in range(self.num_envs)]
+        infos = self._info_dicts() if self.full_info else [{} for _ in range(self.num_envs)]
         if dones.any():
             rows = np.flatnonzero(dones)
             for i in rows:
@@ -85,14 +81,8 @@ class TrackingVecEnv(VecEnv):
             core.reset_rows(rows, [self._rngs[i] for i in rows])
         return core.obs.copy(), rewards, dones, infos
 
-    def _info_dicts(self, rows: Sequence[int] | np.ndarray) -> list[dict[str, Any]]:
-        out = []
-        core = self._core
-        for i in rows:
-            info = dict(zip(L.INFO_FIELDS, core.info[i].tolist()))
-            info["rewards"] = dict(zip(L.REWARD_TERMS, core.rew[i].tolist()))
-            out.append(info)
-        return out
+    def _info_dicts(self) -> list[dict[str, Any]]:
+        return [info_dict(values) for values in self._core.out.tolist()]
 
     def close(self) -> None:
         pass

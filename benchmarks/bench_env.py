@@ -18,7 +18,6 @@ import platform
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,6 +28,7 @@ import gymnasium as gym
 import numpy as np
 
 import agv_env  # noqa: F401  (registers the ids)
+from agv_env.files import atomic_path, write_json_atomic
 
 ENV_ID = "agv_env/SineHeading-v0"
 
@@ -208,15 +208,6 @@ def machine() -> dict[str, Any]:
             "platform": platform.platform()}
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Write via a temporary file and rename, so a crash never leaves half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-
-
 def plot_scaling(rows: list[dict[str, float]], path: Path) -> None:
     import matplotlib
 
@@ -232,10 +223,8 @@ def plot_scaling(rows: list[dict[str, float]], path: Path) -> None:
     ax.set_title("gym.make_vec throughput (voltage mode, 100 Hz)")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp)
     plt.close(fig)
 
 
@@ -275,7 +264,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     result = {"machine": machine(), "args": {k: getattr(args, k) for k in Args.__dataclass_fields__},
               "figures": figures, "cold_start": cold, "memory": mem, "scaling": scaling}
     print(render_table(result))
-    write_atomic(out / "bench_env.json", json.dumps(result, indent=2))
+    write_json_atomic(out / "bench_env.json", result)
     plot_scaling(scaling, out / "scaling.png")
     print(f"wrote {out / 'bench_env.json'} and {out / 'scaling.png'}")
     return result

@@ -10,13 +10,12 @@ Thesis Table 4.2: GA 2352.36 s and PSO 4063.89 s (MATLAB/Simulink) for the STSMC
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from agv_env.files import write_json_atomic
 from controllers.tuning import tune
 
 THESIS_WALL_S = {"ga": 2352.36, "pso": 4063.89}
@@ -52,14 +51,10 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
         print(f"| {r['controller']} | {r['method']} | {args.pop}x{args.gens} | {r['wall_time_s']:.2f} | "
               f"{thesis if thesis else '-'} | {up} | {r['best_cost']:.4g} | {r['thesis_cost'] or '-'} "
               f"| {'yes' if r['met'] else 'NO'} |")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump({"pop": args.pop, "gens": args.gens, "seed": args.seed, "cpus": os.cpu_count(), "rows": rows},
-                  fh, indent=2)
-    os.replace(tmp, out / "bench_tuning.json")
-    print(f"wrote {out / 'bench_tuning.json'}")
+    path = Path(args.out) / "bench_tuning.json"
+    write_json_atomic(path, {"pop": args.pop, "gens": args.gens, "seed": args.seed, "cpus": os.cpu_count(),
+                             "rows": rows})
+    print(f"wrote {path}")
     return rows
 
 

@@ -9,10 +9,7 @@ explicit and implicit super-twisting discretizations.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -21,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 import agv_env  # noqa: F401
+from agv_env.files import write_json_atomic, write_text_atomic
 from agv_env.metrics import episode_metrics
 from controllers import CONTROLLERS, STSMC
 from controllers.base import ScriptedController
@@ -118,13 +116,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     table = "\n".join(lines)
     print(table)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    for fname, text in (("controllers.md", table + "\n"),
-                        ("controllers.json", json.dumps({"results": results, "chattering": chat}, indent=2))):
-        fd, tmp = tempfile.mkstemp(dir=out, suffix=".tmp")
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, out / fname)
+    write_text_atomic(out / "controllers.md", table + "\n")
+    write_json_atomic(out / "controllers.json", {"results": results, "chattering": chat})
     return {"results": results, "chattering": chat}
 
 

@@ -12,15 +12,15 @@ import math
 from numba import njit
 
 from agv_env import _layout as L
-from agv_env._kernels import drive_current_voltage, steer_servo_voltage
-from agv_env.params import GRAVITY
+from agv_env._kernels import drive_current_voltage, resistance_force, steer_servo_voltage
 
 _jit = njit(cache=True, nogil=True)
 
 # observation columns used here
-O_HE, O_HER, O_SE, O_LAT, O_LATR = 0, 1, 2, 3, 4
-O_R, O_VY, O_V, O_DELTA, O_DRATE = 5, 6, 7, 8, 9
-O_PSIDD, O_AREF = 11, 13
+O_HE, O_HER, O_SE = L.O_HEADING_ERROR, L.O_HEADING_ERROR_RATE, L.O_SPEED_ERROR
+O_LAT, O_LATR, O_R, O_VY = L.O_LATERAL_ERROR, L.O_LATERAL_ERROR_RATE, L.O_YAW_RATE, L.O_LATERAL_VELOCITY
+O_V, O_DELTA, O_DRATE = L.O_SPEED, L.O_STEER_ANGLE, L.O_STEER_RATE
+O_PSIDD, O_AREF = L.O_REF_YAW_ACCEL, L.O_REF_ACCEL
 V_MIN_MODEL = 1.0  # speed floor in the model terms of the equivalent control [m/s]
 
 
@@ -30,12 +30,6 @@ def force_limit(m, mode):  # type: ignore[no-untyped-def]
     if mode == L.MODE_IDEAL:
         return m[L.P_M] * m[L.P_AMAX]
     return m[L.P_DKB] * m[L.P_DI] * m[L.P_DN] / m[L.P_RW]
-
-
-@_jit
-def load_force(m, vx):  # type: ignore[no-untyped-def]
-    """The model's rolling resistance plus drag at speed vx [N]."""
-    return m[L.P_CRR] * m[L.P_M] * GRAVITY * math.tanh(vx / 0.1) + m[L.P_KAERO] * vx * abs(vx)
 
 
 @_jit
@@ -133,7 +127,7 @@ def stsmc_step(obs, gains, m, mode, dt, k_lat, implicit, mem, reset, act, dem): 
         # speed channel
         ev = o[O_SE]
         s2 = c2 * mi[2] + ev
-        force_eq = mass * (c2 * ev + o[O_AREF]) + load_force(m, vx)
+        force_eq = mass * (c2 * ev + o[O_AREF]) + resistance_force(m[L.P_M], m[L.P_CRR], m[L.P_KAERO], vx)
         v2, z2 = super_twisting(s2, mi[1], k1, k2, dt, implicit)
         force = force_eq - mass * v2
         # saturation and anti-windup (a larger z lowers the demand: b > 0)

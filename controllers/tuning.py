@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from agv_env import _layout as L
 from agv_env.core import TrackingCore, make_config
 from agv_env.metrics import thesis_itae
 from controllers import CONTROLLERS
@@ -54,7 +55,7 @@ def rollout_costs(controller: ScriptedController, **env_kwargs: Any) -> dict[str
     steps = core.horizon_steps
     heading = np.zeros((steps + 1, n))
     speed = np.zeros((steps + 1, n))
-    heading[0], speed[0] = core.info[:, 7], core.info[:, 8]
+    heading[0], speed[0] = core.info[:, L.I_HEADING_ERROR], core.info[:, L.I_SPEED_ERROR]
     alive = np.ones(n, dtype=np.bool_)
     ended = np.full(n, np.inf)
     start = np.ones(n, dtype=np.bool_)
@@ -63,8 +64,8 @@ def rollout_costs(controller: ScriptedController, **env_kwargs: Any) -> dict[str
         act, _ = controller.predict(core.obs, episode_start=start)
         start[:] = False
         core.step(act, ~alive)
-        heading[k + 1] = np.where(alive, core.info[:, 7], 0.0)
-        speed[k + 1] = np.where(alive, core.info[:, 8], 0.0)
+        heading[k + 1] = np.where(alive, core.info[:, L.I_HEADING_ERROR], 0.0)
+        speed[k + 1] = np.where(alive, core.info[:, L.I_SPEED_ERROR], 0.0)
         failed = alive & core.flags[:, 0]
         if failed.any():
             ended[failed] = (k + 1) * core.dt

@@ -22,7 +22,7 @@ def test_bench_env_quick_writes_json_and_png(tmp_path: Path) -> None:
     assert len(names) == 6 and all(f["value"] > 0 for f in data["figures"])
     assert [r["num_envs"] for r in data["scaling"]] == [1, 16]
     assert (tmp_path / "scaling.png").stat().st_size > 1000
-    assert not list(tmp_path.glob("*.tmp"))
+    assert not [f for f in tmp_path.iterdir() if f.name.startswith(".")]  # no temporaries left
 
 
 def test_bench_env_rejects_bad_arguments() -> None:

@@ -67,7 +67,7 @@ def test_agv_tune_cli_writes_json_with_history_command_and_seed(tmp_path: Path, 
     data = json.loads(out.read_text())
     assert data["command"].startswith("agv tune --controller stsmc") and data["seed"] == 3
     assert len(data["history"]) == 2 and data["wall_time_s"] > 0 and set(data["gains"]) == {"C1", "C2", "K1", "K2"}
-    assert not list(tmp_path.glob("*.tmp"))
+    assert not [f for f in tmp_path.iterdir() if f.name.startswith(".")]  # no temporaries left
 
 
 def test_agv_tune_cli_rejects_bad_input(tmp_path: Path) -> None:

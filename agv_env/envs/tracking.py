@@ -12,7 +12,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from agv_env import _layout as L
-from agv_env.core import TrackingCore, make_config
+from agv_env.core import TrackingCore, info_dict, make_config
 from agv_env.params import VehicleParams
 
 RENDER_MODES = ("human", "rgb_array")
@@ -64,7 +64,7 @@ class _CoreOwner:
     def _record(self) -> None:
         """Remember sub-env 0's position and errors for the trail and the error strip."""
         row = self._core.info[0]
-        self._trail.append((row[1], row[2], row[7], row[8]))
+        self._trail.append((row[L.I_X], row[L.I_Y], row[L.I_HEADING_ERROR], row[L.I_SPEED_ERROR]))
 
     def _draw(self, mode: str) -> np.ndarray | None:
         from agv_env.rendering import Renderer
@@ -192,14 +192,13 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
             self._record()
         if self.render_mode == "human":
             self.render()
-        return self._observation(), self._info()
+        return self._observation(), info_dict(core.out[0].tolist())  # reward terms are 0 at reset
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         core = self._core
         core.step(action)
         values = core.out[0].tolist()
-        info = dict(zip(L.INFO_FIELDS, values))  # zip stops after the info fields
-        info["rewards"] = dict(zip(L.REWARD_TERMS, values[L.N_INFO:]))
+        info = info_dict(values)
         terminated, truncated = core.flags[0].tolist()
         if self.render_mode is not None:
             self._record()
@@ -214,10 +213,6 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
                           self._core.obs_low, self._core.obs_high)
         return obs
 
-    def _info(self) -> dict[str, Any]:
-        info = dict(zip(L.INFO_FIELDS, self._core.info[0].tolist()))
-        info["rewards"] = dict.fromkeys(L.REWARD_TERMS, 0.0)
-        return info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
