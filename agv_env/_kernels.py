@@ -47,13 +47,17 @@ from agv_env._layout import (
     P_CR,
     P_CRR,
     P_DAD,
+    P_DB,
     P_DBD,
     P_DED,
     P_DI,
+    P_DJ,
     P_DKB,
+    P_DL,
     P_DMAX,
     P_DN,
     P_DR,
+    P_DREAL,
     P_DV,
     P_INV_IZ,
     P_INV_L,
@@ -67,9 +71,15 @@ from agv_env._layout import (
     P_MU,
     P_RW,
     P_SAD,
+    P_SB,
     P_SBD,
     P_SI,
+    P_SJ,
+    P_SKB,
+    P_SL,
     P_SN,
+    P_SR,
+    P_SREAL,
     P_SV,
     R_KAPPA,
     R_PSI,
@@ -102,6 +112,7 @@ from agv_env._layout import (
     TYRE_LINEAR,
     TYRE_SATURATED,
 )
+from agv_env.actuators import drive_current_voltage, motor_step, steer_servo_voltage
 from agv_env.params import GRAVITY
 
 V_KIN_LOW = 0.5  # below this speed the bicycle is purely kinematic [m/s]
@@ -112,27 +123,6 @@ INV_TWO_PI = 1.0 / TWO_PI
 V_ROLL = 0.1  # speed scale that smooths the sign of rolling resistance near standstill [m/s]
 
 _jit = njit(cache=True, nogil=True)
-
-
-# ---------------------------------------------------------------------------------------------
-# Actuator loops: one implementation, used by action_mode="setpoint" and by the scripted
-# controllers' inner loop in voltage mode.
-# ---------------------------------------------------------------------------------------------
-@_jit
-def steer_servo_voltage(kp, kd, vmax, delta_cmd, delta, delta_rate):  # type: ignore[no-untyped-def]
-    """PD position servo on the road-wheel angle -> steering motor voltage, clipped to +-Vmax."""
-    u = kp * (delta_cmd - delta) - kd * delta_rate
-    return min(max(u, -vmax), vmax)
-
-
-@_jit
-def drive_current_voltage(resistance, kb, gear, wheel_radius, vmax, torque_cmd, speed):  # type: ignore[no-untyped-def]
-    """Current loop by inverse model: the voltage whose steady-state current gives the torque.
-
-    u = R i* + kb w with i* = T*/kb and w = vx N / r_w (back-EMF feedforward); clipped to +-Vmax.
-    """
-    u = resistance * torque_cmd / kb + kb * speed * gear / wheel_radius
-    return min(max(u, -vmax), vmax)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -211,19 +201,27 @@ def body_rk4(p, tyre, dt, s, delta0, delta1, vx0, vx1):  # type: ignore[no-untyp
 
 
 # ---------------------------------------------------------------------------------------------
-# DC motors: exact zero-order-hold discretization of the linear parts (eqs. 3.41-3.44), then the
-# driver's current limit and the mechanical stops.
+# DC motors (eqs. 3.41-3.44) with the driver's current limit inside the integration
+# (agv_env.actuators.motor_step); the fast path is the exact zero-order hold of the linear parts,
+# taken when the current provably stays inside the limit over the step.
 # ---------------------------------------------------------------------------------------------
 @_jit
-def steering_motor_substep(p, s, u):  # type: ignore[no-untyped-def]
+def steering_motor_substep(p, s, u, dt):  # type: ignore[no-untyped-def]
     i, w, th = s[S_SI], s[S_SW], s[S_STH]
-    a = P_SAD
-    b = P_SBD
-    i_n = p[a] * i + p[a + 1] * w + p[a + 2] * th + p[b] * u
-    w_n = p[a + 3] * i + p[a + 4] * w + p[a + 5] * th + p[b + 1] * u
-    th_n = p[a + 6] * i + p[a + 7] * w + p[a + 8] * th + p[b + 2] * u
     imax = p[P_SI]
-    i_n = min(max(i_n, -imax), imax)
+    r, kb = p[P_SR], p[P_SKB]
+    fast = False
+    if p[P_SREAL] == 1.0 and abs(i) < imax * (1.0 - 1e-12):
+        a = P_SAD
+        b = P_SBD
+        i_n = p[a] * i + p[a + 1] * w + p[a + 2] * th + p[b] * u
+        w_n = p[a + 3] * i + p[a + 4] * w + p[a + 5] * th + p[b + 1] * u
+        th_n = p[a + 6] * i + p[a + 7] * w + p[a + 8] * th + p[b + 2] * u
+        # inside at both ends and i' of one sign: with real modes i is monotone, so inside throughout
+        fast = abs(i_n) <= imax and (u - r * i - kb * w) * (u - r * i_n - kb * w_n) > 0.0
+    if not fast:
+        i_n, w_n, dth = motor_step(i, w, u, 0.0, r, p[P_SL], kb, p[P_SJ], p[P_SB], imax, dt)
+        th_n = th + dth
     th_max = p[P_DMAX] * p[P_SN]
     if th_n > th_max:  # inelastic stop
         th_n = th_max
@@ -248,14 +246,21 @@ def drive_load_torque(p, vx):  # type: ignore[no-untyped-def]
 
 
 @_jit
-def drive_motor_substep(p, s, u):  # type: ignore[no-untyped-def]
+def drive_motor_substep(p, s, u, dt):  # type: ignore[no-untyped-def]
     i, w = s[S_DI], s[S_DW]
-    load = drive_load_torque(p, s[S_VX])
-    a, b, e = P_DAD, P_DBD, P_DED
-    i_n = p[a] * i + p[a + 1] * w + p[b] * u + p[e] * load
-    w_n = p[a + 2] * i + p[a + 3] * w + p[b + 1] * u + p[e + 1] * load
+    load = drive_load_torque(p, s[S_VX])  # held over the physics step
     imax = p[P_DI]
-    s[S_DI] = min(max(i_n, -imax), imax)
+    r, kb = p[P_DR], p[P_DKB]
+    if p[P_DREAL] == 1.0 and abs(i) < imax * (1.0 - 1e-12):
+        a, b, e = P_DAD, P_DBD, P_DED
+        i_n = p[a] * i + p[a + 1] * w + p[b] * u + p[e] * load
+        w_n = p[a + 2] * i + p[a + 3] * w + p[b + 1] * u + p[e + 1] * load
+        if abs(i_n) <= imax and (u - r * i - kb * w) * (u - r * i_n - kb * w_n) > 0.0:
+            s[S_DI] = i_n
+            s[S_DW] = w_n
+            return
+    i_n, w_n, _ = motor_step(i, w, u, load, r, p[P_DL], kb, p[P_DJ], p[P_DB], imax, dt)
+    s[S_DI] = i_n
     s[S_DW] = w_n
 
 
@@ -443,8 +448,8 @@ def advance_one(s, p, cfg, a0, a1):  # type: ignore[no-untyped-def]
     for _ in range(nsub):
         delta0 = s[S_STH] * inv_ns
         vx0 = s[S_VX]
-        steering_motor_substep(p, s, us)
-        drive_motor_substep(p, s, ud)
+        steering_motor_substep(p, s, us, dt)
+        drive_motor_substep(p, s, ud, dt)
         delta1 = s[S_STH] * inv_ns
         vx1 = s[S_DW] * v_per_w
         body_rk4(p, tyre, dt, s, delta0, delta1, vx0, vx1)

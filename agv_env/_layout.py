@@ -29,7 +29,10 @@ P_DBD = P_DAD + 4
 P_DED = P_DBD + 2
 P_DB = P_DED + 2  # drive motor viscous friction [N m s/rad]
 P_INV_M, P_INV_IZ, P_INV_L = P_DB + 1, P_DB + 2, P_DB + 3  # 1/m, 1/Iz, 1/(lf + lr): multiply, not divide
-N_PARAMS = P_INV_L + 1
+P_SL, P_SJ, P_SB = P_INV_L + 1, P_INV_L + 2, P_INV_L + 3  # steering motor L [H], J [kg m^2], b [N m s/rad]
+P_DL, P_DJ = P_INV_L + 4, P_INV_L + 5  # drive motor L [H], J with the vehicle reflected [kg m^2]
+P_SREAL, P_DREAL = P_INV_L + 6, P_INV_L + 7  # 1 if the motor's (i, w) modes are real and distinct
+N_PARAMS = P_DREAL + 1
 
 # --- reference table R[k, :] on a uniform time grid --------------------------------------------
 R_X, R_Y, R_PSI, R_PSID, R_PSIDD, R_V, R_VD, R_KAPPA = 0, 1, 2, 3, 4, 5, 6, 7

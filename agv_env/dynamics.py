@@ -108,6 +108,10 @@ def pack_params(params: Sequence[VehicleParams], dt_sim: float) -> np.ndarray:
         out[k, L.P_DR], out[k, L.P_DKB], out[k, L.P_DN] = dr.resistance, dr.torque_constant, dr.gear_ratio
         out[k, L.P_DV], out[k, L.P_DI], out[k, L.P_DB] = dr.max_voltage, dr.max_current, dr.viscous_friction
         out[k, L.P_INV_M], out[k, L.P_INV_IZ], out[k, L.P_INV_L] = 1.0 / p.mass, 1.0 / p.yaw_inertia, 1.0 / p.wheelbase
+        out[k, L.P_SL], out[k, L.P_SJ], out[k, L.P_SB] = st.inductance, st.inertia, st.viscous_friction
+        out[k, L.P_DL], out[k, L.P_DJ] = dr.inductance, drive_inertia(p)
+        out[k, L.P_SREAL] = _real_modes(st, st.inertia)
+        out[k, L.P_DREAL] = _real_modes(dr, drive_inertia(p))
         a, b, _ = motor_state_space(st, with_angle=True)
         steer_a.append(a)
         steer_b.append(b[:, None])
@@ -122,6 +126,14 @@ def pack_params(params: Sequence[VehicleParams], dt_sim: float) -> np.ndarray:
     out[:, L.P_DBD:L.P_DBD + 2] = bd[:, :, 0]
     out[:, L.P_DED:L.P_DED + 2] = bd[:, :, 1]
     return out
+
+
+def _real_modes(motor: MotorParams, inertia: float) -> float:
+    """1.0 if the motor's (i, w) dynamics have real, distinct eigenvalues (then the current has at
+    most one extremum per step, which the kernel's fast path relies on), else 0.0."""
+    a, _, _ = motor_state_space(motor, inertia=inertia)
+    half = 0.5 * (a[0, 0] - a[1, 1])
+    return 1.0 if half * half + a[0, 1] * a[1, 0] > 0.0 else 0.0
 
 
 def lateral_stiffness_bound(params: VehicleParams, speed: float) -> float:

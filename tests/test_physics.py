@@ -15,7 +15,7 @@ from agv_env import OBS_INDEX as I
 from agv_env import VehicleParams
 from agv_env import _layout as L
 from agv_env.dynamics import drive_inertia, error_model, motor_state_space, motor_transfer_function, zoh
-from tests.plant_reference import plant_rhs
+from tests.plant_reference import limited_motor_ivp, plant_rhs
 
 THESIS = VehicleParams.preset("thesis")
 STATE_COLS = [L.S_X, L.S_Y, L.S_PSI, L.S_VY, L.S_R, L.S_SI, L.S_SW, L.S_STH, L.S_DI, L.S_DW]
@@ -110,6 +110,93 @@ def test_drive_current_limit_and_voltage_saturation() -> None:
     core = env.unwrapped._core
     assert info["u_drive"] == THESIS.drive.max_voltage
     assert core.S[0, L.S_DI] == pytest.approx(THESIS.drive.max_current)
+
+
+def test_steering_current_limit_matches_hybrid_solve_ivp() -> None:
+    """Bang-bang steering voltages drive the current into the 80 A limit again and again; the
+    kernel's piecewise-exact solution equals solve_ivp of the switching driver."""
+    st = THESIS.steering
+    env = straight_env(action_mode="voltage")
+    env.reset(seed=0, options={"speed": 20.0})
+    core = env.unwrapped._core
+    volts = np.array([12, 12, -12, -12, 12, 12, 6, -12, 0, 0] * 4, dtype=float)
+    hold = core.S[0, L.S_A1]
+    got = []
+    for v in volts:
+        env.step(np.array([v / st.max_voltage, hold]))
+        got.append(core.S[0, [L.S_SI, L.S_SW, L.S_STH]].copy())
+    t = np.arange(1, len(volts) + 1) * 0.01
+    _, ref = limited_motor_ivp(st, st.inertia, lambda tt: volts[min(int(tt / 0.01), len(volts) - 1)],
+                               t[-1], [0.0, 0.0, 0.0], t_eval=t)
+    got_arr = np.array(got).T
+    assert np.abs(got_arr[0]).max() == pytest.approx(st.max_current)  # the limit was reached
+    assert np.abs(ref[0]).max() == pytest.approx(st.max_current)
+    scale = np.abs(ref).max(axis=1)
+    assert np.all(np.abs(got_arr - ref).max(axis=1) <= 1e-8 * scale)  # measured: 2e-13 relative
+
+
+def _loaded(p: VehicleParams):  # type: ignore[no-untyped-def]
+    d = p.drive
+
+    def load(w: float) -> float:
+        vx = w * p.wheel_radius / d.gear_ratio
+        return (p.rolling_resistance * p.mass * 9.81 * np.tanh(vx / 0.1)
+                + 0.5 * p.air_density * p.drag_area * vx * abs(vx)) * p.wheel_radius / d.gear_ratio
+    return load
+
+
+@pytest.mark.parametrize(("params", "v0", "drive", "rel"), [
+    (dataclasses.replace(THESIS, rolling_resistance=0.0, drag_area=0.0), 0.0, 1.0, 1e-9),  # no load: exact
+    (THESIS, 30.0, 0.0, 2e-5),  # 0 V at speed: regenerative braking at -Imax, then unlimited
+    (THESIS, 20.0, -1.0, 2e-5),  # full reverse voltage at speed
+    (THESIS, 0.0, 1.0, 5e-4),  # the load is held per physics step: first order near standstill
+])
+def test_drive_current_limit_matches_hybrid_solve_ivp(params: VehicleParams, v0: float, drive: float,
+                                                      rel: float) -> None:
+    d = params.drive
+    env = straight_env(action_mode="voltage", params=params)
+    env.reset(seed=0, options={"speed": v0})
+    core = env.unwrapped._core
+    x0 = [core.S[0, L.S_DI], core.S[0, L.S_DW], 0.0]
+    got = []
+    for _ in range(100):
+        env.step(np.array([0.0, drive]))
+        got.append(core.S[0, [L.S_DI, L.S_DW]].copy())
+    t = np.arange(1, 101) * 0.01
+    load = _loaded(params) if params.rolling_resistance > 0 else (lambda w: 0.0)
+    _, ref = limited_motor_ivp(d, drive_inertia(params), lambda tt: drive * d.max_voltage, 1.0, x0,
+                               load=load, t_eval=t)
+    got_arr = np.array(got).T
+    assert np.abs(got_arr[0] - ref[0]).max() <= 1e-6 * d.max_current
+    assert np.abs(got_arr[1] - ref[1]).max() <= rel * np.abs(ref[1]).max()
+
+
+def _current_limited_accel_bound(p: VehicleParams, vx: float) -> tuple[float, float]:
+    """(max drive, max braking) acceleration the current limit allows at speed vx [m/s^2]."""
+    d = p.drive
+    m_eff = drive_inertia(p) * d.gear_ratio**2 / p.wheel_radius**2  # reflected rotor + vehicle
+    force = d.torque_constant * d.max_current * d.gear_ratio / p.wheel_radius
+    resist = p.rolling_resistance * p.mass * 9.81 + 0.5 * p.air_density * p.drag_area * vx * vx
+    return force / m_eff, (force + resist) / m_eff
+
+
+@pytest.mark.parametrize("freq", [20.0, 100.0, 1000.0])
+def test_full_voltage_from_rest_and_zero_volts_at_speed_respect_the_current_limit(freq: float) -> None:
+    """The leak of clipping after an unconstrained step (13 m/s after 1 s) is gone at any step."""
+    n = int(freq)
+    env = straight_env(action_mode="voltage", control_frequency=freq, physics_frequency=freq)
+    env.reset(seed=0, options={"speed": 0.0})
+    for _ in range(n):
+        obs, *_ = env.step(np.array([0.0, 1.0]))
+    accel_max, _ = _current_limited_accel_bound(THESIS, 0.0)
+    assert 0.85 * accel_max < obs[I["speed"]] <= accel_max * 1.0  # 1 s at no more than the limit
+    assert obs[I["speed"]] == pytest.approx(1.7705, rel=2e-3)  # converged: the same at every rate
+    env.reset(seed=0, options={"speed": 30.0})
+    for _ in range(n):
+        obs, *_ = env.step(np.array([0.0, 0.0]))
+    _, brake_max = _current_limited_accel_bound(THESIS, 30.0)
+    assert 30.0 - brake_max <= obs[I["speed"]] < 30.0 - 0.8 * brake_max
+    assert obs[I["speed"]] == pytest.approx(27.780, rel=1e-4)
 
 
 def test_zoh_is_exact_for_a_first_order_lag() -> None:
