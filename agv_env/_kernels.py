@@ -112,7 +112,7 @@ from agv_env._layout import (
     TYRE_LINEAR,
     TYRE_SATURATED,
 )
-from agv_env.actuators import drive_current_voltage, motor_step, steer_servo_voltage
+from agv_env.actuators import drive_current_voltage, motor_peak_inside, motor_step, steer_servo_voltage
 from agv_env.params import GRAVITY
 
 V_KIN_LOW = 0.5  # below this speed the bicycle is purely kinematic [m/s]
@@ -217,8 +217,11 @@ def steering_motor_substep(p, s, u, dt):  # type: ignore[no-untyped-def]
         i_n = p[a] * i + p[a + 1] * w + p[a + 2] * th + p[b] * u
         w_n = p[a + 3] * i + p[a + 4] * w + p[a + 5] * th + p[b + 1] * u
         th_n = p[a + 6] * i + p[a + 7] * w + p[a + 8] * th + p[b + 2] * u
-        # inside at both ends and i' of one sign: with real modes i is monotone, so inside throughout
-        fast = abs(i_n) <= imax and (u - r * i - kb * w) * (u - r * i_n - kb * w_n) > 0.0
+        # inside at both ends, and i' of one sign at both (with real modes i' has at most one
+        # zero, so i is monotone over the step) or the one extremum inside too
+        if abs(i_n) <= imax:
+            fast = (u - r * i - kb * w) * (u - r * i_n - kb * w_n) >= 0.0 or motor_peak_inside(
+                i, w, u, 0.0, r, p[P_SL], kb, p[P_SJ], p[P_SB], imax, dt)
     if not fast:
         i_n, w_n, dth = motor_step(i, w, u, 0.0, r, p[P_SL], kb, p[P_SJ], p[P_SB], imax, dt)
         th_n = th + dth
@@ -255,7 +258,8 @@ def drive_motor_substep(p, s, u, dt):  # type: ignore[no-untyped-def]
         a, b, e = P_DAD, P_DBD, P_DED
         i_n = p[a] * i + p[a + 1] * w + p[b] * u + p[e] * load
         w_n = p[a + 2] * i + p[a + 3] * w + p[b + 1] * u + p[e + 1] * load
-        if abs(i_n) <= imax and (u - r * i - kb * w) * (u - r * i_n - kb * w_n) > 0.0:
+        if abs(i_n) <= imax and ((u - r * i - kb * w) * (u - r * i_n - kb * w_n) >= 0.0 or motor_peak_inside(
+                i, w, u, load, r, p[P_DL], kb, p[P_DJ], p[P_DB], imax, dt)):
             s[S_DI] = i_n
             s[S_DW] = w_n
             return

@@ -26,6 +26,7 @@ _MAX_PHASES = 64  # phase switches handled within one physics step (a handful in
 
 __all__ = [
     "drive_current_voltage",
+    "motor_peak_inside",
     "motor_step",
     "steer_servo_voltage",
 ]
@@ -35,46 +36,48 @@ __all__ = [
 # Motor with a current-limiting driver
 # ---------------------------------------------------------------------------------------------
 @_jit
-def _free(a11, a12, a21, a22, y0, y1, tau):  # type: ignore[no-untyped-def]
-    """e^{A tau} y for the 2x2 motor matrix A, by Cayley-Hamilton:
-    e^{A t} = e^{s t} (c(t) I + g(t) (A - s I)), s = tr A / 2 (real or complex eigenvalues)."""
+def _modes(a11, a12, a21, a22):  # type: ignore[no-untyped-def]
+    """(s, m11, d2, q) of the 2x2 motor matrix: s = tr A / 2, A - sI = [[m11, a12], [a21, -m11]],
+    d2 = m11^2 + a12 a21 (> 0: real modes s +- q), q = sqrt|d2|."""
     s = 0.5 * (a11 + a22)
     m11 = 0.5 * (a11 - a22)
     d2 = m11 * m11 + a12 * a21
-    if d2 > 0.0:
-        q = math.sqrt(d2)
-        c = math.cosh(q * tau)
-        g = math.sinh(q * tau) / q
-    elif d2 < 0.0:
-        q = math.sqrt(-d2)
-        c = math.cos(q * tau)
-        g = math.sin(q * tau) / q
-    else:
-        c = 1.0
-        g = tau
-    es = math.exp(s * tau)
-    my0 = m11 * y0 + a12 * y1
-    my1 = a21 * y0 - m11 * y1
-    return es * (c * y0 + g * my0), es * (c * y1 + g * my1)
+    return s, m11, d2, math.sqrt(abs(d2))
 
 
 @_jit
-def _first_extremum(a11, a12, a21, a22, y0, y1, after):  # type: ignore[no-untyped-def]
+def _free(s, m11, d2, q, a12, a21, y0, y1, tau):  # type: ignore[no-untyped-def]
+    """e^{A tau} y for the 2x2 motor matrix A, by Cayley-Hamilton:
+    e^{A t} = e^{s t} (c(t) I + g(t) (A - s I)), for real or complex modes."""
+    if d2 > 0.0:  # e^{s t} cosh(q t) and e^{s t} sinh(q t) / q from the two modal exps
+        ep = math.exp((s + q) * tau)
+        em = math.exp((s - q) * tau)
+        c = 0.5 * (ep + em)
+        g = 0.5 * (ep - em) / q
+    elif d2 < 0.0:
+        es = math.exp(s * tau)
+        c = es * math.cos(q * tau)
+        g = es * math.sin(q * tau) / q
+    else:
+        c = math.exp(s * tau)
+        g = c * tau
+    return c * y0 + g * (m11 * y0 + a12 * y1), c * y1 + g * (a21 * y0 - m11 * y1)
+
+
+@_jit
+def _first_extremum(m11, d2, q, a11, a12, a21, a22, y0, y1, after):  # type: ignore[no-untyped-def]
     """Smallest tau > ``after`` where the current deviation e^{A tau} y has zero slope (inf if none).
 
     The slope is [A e^{A tau} y]_0 = e^{s tau} (c P + g Q) with P = (A y)_0, Q = ((A - sI) A y)_0,
     so its zeros come in closed form: one (tanh or linear in tau) for real modes, every pi/q for
     complex ones.
     """
-    m11 = 0.5 * (a11 - a22)
-    d2 = m11 * m11 + a12 * a21
     ay0 = a11 * y0 + a12 * y1
     ay1 = a21 * y0 + a22 * y1
     p = ay0
     qq = m11 * ay0 + a12 * ay1
     tiny = 1e-300
     if d2 > 0.0:
-        q = math.sqrt(d2)
         if abs(qq) < tiny:
             return math.inf
         z = -p * q / qq
@@ -82,7 +85,6 @@ def _first_extremum(a11, a12, a21, a22, y0, y1, after):  # type: ignore[no-untyp
             return math.inf
         t = math.atanh(z) / q
     elif d2 < 0.0:
-        q = math.sqrt(-d2)
         t = 0.5 * math.pi / q if abs(qq) < tiny else math.atan(-p * q / qq) / q
         period = math.pi / q
         while t <= after:
@@ -92,6 +94,42 @@ def _first_extremum(a11, a12, a21, a22, y0, y1, after):  # type: ignore[no-untyp
             return math.inf
         t = -p / qq
     return t if t > after else math.inf
+
+
+@_jit
+def _crossing(s, m11, d2, q, a11, a12, a21, a22, y0, y1, i_ss, lim, hi, i_hi, tol):  # type: ignore[no-untyped-def]
+    """The tau in (0, hi] where i_ss + [e^{A tau} y]_0 = lim, given one sign change on [0, hi]
+    and the current ``i_hi`` at ``hi``: Halley's method (exact slope and curvature) inside a
+    shrinking bracket. Returns tau and e^{A tau} y there."""
+    lo = 0.0
+    up = lim > 0.0
+    # the first Halley step from tau = 0, where e^{A tau} y = y costs no exponential
+    f = i_ss + y0 - lim
+    d1 = a11 * y0 + a12 * y1
+    d2f = a11 * d1 + a12 * (a21 * y0 + a22 * y1)
+    den = 2.0 * d1 * d1 - f * d2f
+    t = -2.0 * f * d1 / den if den != 0.0 else 0.0
+    if not (0.0 < t < hi):
+        t = hi * (lim - i_ss - y0) / (i_hi - i_ss - y0)  # the chord
+    if not (0.0 < t < hi):
+        t = 0.5 * hi
+    for _ in range(60):
+        f0, f1 = _free(s, m11, d2, q, a12, a21, y0, y1, t)
+        f = i_ss + f0 - lim
+        if (f > 0.0) == up:
+            hi = t
+        else:
+            lo = t
+        d1 = a11 * f0 + a12 * f1  # di/dtau
+        d2f = a11 * d1 + a12 * (a21 * f0 + a22 * f1)  # d2i/dtau2
+        den = 2.0 * d1 * d1 - f * d2f
+        nxt = t - 2.0 * f * d1 / den if den != 0.0 else 0.5 * (lo + hi)
+        if abs(nxt - t) <= tol or hi - lo <= tol:  # converged: the state at t is as good
+            return t, f0, f1
+        if not (lo < nxt < hi):
+            nxt = 0.5 * (lo + hi)
+        t = nxt
+    return t, f0, f1
 
 
 @_jit
@@ -115,12 +153,14 @@ def motor_step(i, w, u, load, resistance, inductance, kb, inertia, friction, ima
     a12 = -kb / inductance
     a21 = kb / inertia
     a22 = -friction / inertia
+    s, m11, d2, q = _modes(a11, a12, a21, a22)
     det = a11 * a22 - a12 * a21
     den = resistance * friction + kb * kb
     i_ss = (friction * u + kb * load) / den  # steady state of the voltage-driven motor
     w_ss = (kb * u - resistance * load) / den
     k = friction / inertia
     lim_in = imax * (1.0 - _LIMIT_TOL)
+    tol = 1e-12 * h
     i = min(max(i, -imax), imax)
     th = 0.0
     t = 0.0
@@ -137,11 +177,11 @@ def motor_step(i, w, u, load, resistance, inductance, kb, inertia, friction, ima
         if sat != 0.0:
             # current-driven: J w' = kb i - b w - T; leaves the limit when kb w reaches u - R i
             i = sat * imax
-            accel = (kb * i - load - friction * w) / inertia  # w' now [rad/s^2]
+            accel = (kb * i - load - friction * w) / inertia  # w' now [rad/s^2]; |w'| only decays
             target = (u - resistance * i) / kb - w  # speed change that ends the phase
             tau = math.inf
-            if accel != 0.0 and target / accel > 0.0:  # phi1(tau) = target / accel
-                z = k * target / accel
+            if accel != 0.0 and target / accel > 0.0 and abs(target) <= abs(accel) * rem:
+                z = k * target / accel  # phi1(tau) = target / accel
                 if z < 1.0:
                     tau = -math.log1p(-z) / k if k > 0.0 else target / accel
             step = min(tau, rem)
@@ -150,36 +190,34 @@ def motor_step(i, w, u, load, resistance, inductance, kb, inertia, friction, ima
             w = (u - resistance * i) / kb if tau <= rem else w + accel * p1
             t += step
             continue
-        # voltage-driven: deviation from the steady state decays by e^{A tau}
+        # voltage-driven: the deviation from the steady state evolves by e^{A tau}
         y0 = i - i_ss
         y1 = w - w_ss
-        # (an extremum closer than 1e-9 h is the one just reached: look past it)
-        te = _first_extremum(a11, a12, a21, a22, y0, y1, 1e-9 * h)
-        tb = min(te, rem)
-        e0, e1 = _free(a11, a12, a21, a22, y0, y1, tb)
-        if abs(i_ss + e0) <= imax:  # the current stays inside the limit up to tb
-            tc = tb
-        else:  # it crosses on (0, tb], where it is monotone: safeguarded Newton
-            lim = imax if i_ss + e0 > 0.0 else -imax
-            lo = 0.0
-            hi = tb
-            tc = 0.5 * tb
-            for _ in range(80):
-                f0, f1 = _free(a11, a12, a21, a22, y0, y1, tc)
-                f = i_ss + f0 - lim
-                if (f > 0.0) == (lim > 0.0):
-                    hi = tc
-                else:
-                    lo = tc
-                slope = a11 * f0 + a12 * f1  # di/dtau
-                nxt = tc - f / slope if slope != 0.0 else 0.5 * (lo + hi)
-                if not (lo < nxt < hi):
-                    nxt = 0.5 * (lo + hi)
-                if abs(nxt - tc) <= 1e-15 * h or hi - lo <= 1e-15 * h:
-                    tc = nxt
-                    break
-                tc = nxt
-            e0, e1 = _free(a11, a12, a21, a22, y0, y1, tc)
+        e0, e1 = _free(s, m11, d2, q, a12, a21, y0, y1, rem)
+        tc = rem
+        lim = 0.0
+        slope0 = a11 * y0 + a12 * y1
+        i_end = i_ss + e0
+        if d2 > 0.0 and slope0 * (a11 * e0 + a12 * e1) >= 0.0:
+            # real modes, i' of one sign at both ends: i is monotone over the step
+            if abs(i_end) > imax:
+                lim = imax if i_end > 0.0 else -imax
+                tc, e0, e1 = _crossing(s, m11, d2, q, a11, a12, a21, a22, y0, y1, i_ss, lim, rem, i_end, tol)
+        else:
+            # an extremum first (one closer than 1e-9 h is the one just reached: look past it)
+            te = _first_extremum(m11, d2, q, a11, a12, a21, a22, y0, y1, 1e-9 * h)
+            if te < rem:
+                p0, p1 = _free(s, m11, d2, q, a12, a21, y0, y1, te)
+                if abs(i_ss + p0) > imax:
+                    lim = imax if i_ss + p0 > 0.0 else -imax
+                    tc, e0, e1 = _crossing(s, m11, d2, q, a11, a12, a21, a22, y0, y1, i_ss, lim, te, i_ss + p0,
+                                           tol)
+                elif d2 <= 0.0 or abs(i_end) > imax:
+                    tc, e0, e1 = te, p0, p1  # go on from the extremum (complex modes: to the next one)
+            elif abs(i_end) > imax:
+                lim = imax if i_end > 0.0 else -imax
+                tc, e0, e1 = _crossing(s, m11, d2, q, a11, a12, a21, a22, y0, y1, i_ss, lim, rem, i_end, tol)
+        if lim != 0.0:
             e0 = lim - i_ss
         # angle: the integral of w = w_ss tau + [A^-1 (y(tau) - y0)]_1
         th += w_ss * tc + (-a21 * (e0 - y0) + a11 * (e1 - y1)) / det
@@ -187,6 +225,26 @@ def motor_step(i, w, u, load, resistance, inductance, kb, inertia, friction, ima
         w = w_ss + e1
         t += tc
     return i, w, th
+
+
+@_jit
+def motor_peak_inside(i, w, u, load, resistance, inductance, kb, inertia, friction, imax, h):  # type: ignore[no-untyped-def]
+    """Whether the voltage-driven current, starting inside the limit, stays inside it up to its
+    first extremum within ``h`` (the check the kernels' exact-ZOH fast path needs when the
+    current's slope changes sign over a step)."""
+    a11 = -resistance / inductance
+    a12 = -kb / inductance
+    a21 = kb / inertia
+    a22 = -friction / inertia
+    s, m11, d2, q = _modes(a11, a12, a21, a22)
+    den = resistance * friction + kb * kb
+    i_ss = (friction * u + kb * load) / den
+    w_ss = (kb * u - resistance * load) / den
+    te = _first_extremum(m11, d2, q, a11, a12, a21, a22, i - i_ss, w - w_ss, 0.0)
+    if te >= h:
+        return True
+    p0, _ = _free(s, m11, d2, q, a12, a21, i - i_ss, w - w_ss, te)
+    return abs(i_ss + p0) <= imax
 
 
 # ---------------------------------------------------------------------------------------------

@@ -158,14 +158,14 @@ def sos_step(sos, state, x):  # type: ignore[no-untyped-def]
 
 
 @_jit
-def fopid_step(obs, gains, sos_int, sos_der, zi_der, gl_w, m, mode, dt, k_lat, use_gl,  # type: ignore[no-untyped-def]
-               integ, st_int, st_der, hist, hpos, reset, act, dem):
+def fopid_step(obs, gains, sos_int, sos_der, gl_w, m, mode, dt, k_lat, use_gl,  # type: ignore[no-untyped-def]
+               integ, prev, st_int, st_der, hist, hpos, reset, act, dem):
     """FOPID (thesis 3.90-3.91) per env and channel, gains (Kp, Ki, Kd, lam, mu) per channel
-    (row layout: heading channel then speed channel): u = Kp e + Ki s^(1-lam) [int e] + Kd s^mu e.
-    The integral is a true integrator (no steady error); s^(1-lam) and s^mu are the discretized
-    Oustaloup sections of the row and channel (or Grünwald-Letnikov weights for the derivative
-    with ``use_gl``). Channel 0 maps the heading error to the steering angle [rad], channel 1 the
-    speed error to an acceleration [m/s^2].
+    (row layout: heading channel then speed channel): u = Kp e + Ki s^(1-lam) [int e] +
+    Kd s^(mu-1) [(e_k - e_k-1) / dt]. The integral is a true integrator (no steady error); the
+    fractional remainders are the discretized Oustaloup sections of the row and channel (or
+    Grünwald-Letnikov weights for D^mu with ``use_gl``). Channel 0 maps the heading error to the
+    steering angle [rad], channel 1 the speed error to an acceleration [m/s^2].
     """
     multi = gains.shape[0] > 1
     dmax = m[L.P_DMAX]
@@ -179,12 +179,11 @@ def fopid_step(obs, gains, sos_int, sos_der, zi_der, gl_w, m, mode, dt, k_lat, u
         for c in range(2):
             g = 5 * c
             e = e_head if c == 0 else o[O_SE]
-            if reset[i]:
+            if reset[i]:  # the derivative starts at rest on the first error: no kick
                 integ[i, c] = 0.0
+                prev[i, c] = e
                 st_int[i, c, :, :] = 0.0
-                for k in range(sos_der.shape[2]):  # the derivative starts in steady state: no kick
-                    st_der[i, c, k, 0] = zi_der[row, c, k, 0] * e
-                    st_der[i, c, k, 1] = zi_der[row, c, k, 1] * e
+                st_der[i, c, :, :] = 0.0
                 hist[i, c, :] = e
             i_frac = sos_step(sos_int[row, c], st_int[i, c], integ[i, c])
             if use_gl:
@@ -194,7 +193,8 @@ def fopid_step(obs, gains, sos_int, sos_der, zi_der, gl_w, m, mode, dt, k_lat, u
                     acc += gl_w[row, c, j] * hist[i, c, (pos - j) % n_hist]
                 d_frac = acc / dt ** gains[row, g + 4]
             else:
-                d_frac = sos_step(sos_der[row, c], st_der[i, c], e)
+                d_frac = sos_step(sos_der[row, c], st_der[i, c], (e - prev[i, c]) / dt)
+            prev[i, c] = e
             u = gains[row, g] * e + gains[row, g + 1] * i_frac + gains[row, g + 2] * d_frac
             lim = dmax if c == 0 else amax
             uc = min(max(u, -lim), lim)

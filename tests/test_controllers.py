@@ -14,8 +14,9 @@ from scipy.special import binom, gamma
 import agv_env  # noqa: F401
 from agv_env import OBS_INDEX as I
 from agv_env import VehicleParams
-from agv_env._kernels import drive_current_voltage, steer_servo_voltage
+from agv_env.actuators import drive_current_voltage, steer_servo_voltage
 from controllers import CONTROLLERS, FOPID, PID, STSMC
+from controllers.fopid import ACCURACY_BAND, DEFAULT_BAND
 from controllers import _kernels as CK
 from controllers.fractional import (
     discrete_operator,
@@ -304,3 +305,69 @@ def test_bad_controller_input_is_rejected() -> None:
         PID(np.ones((2, 6))).predict(np.zeros((3, 19)))
     with pytest.raises(ValueError, match="exactly one of"):
         PID.for_env(gym.make("agv_env/Circle-v0"))
+
+
+@pytest.mark.parametrize("lam", [0.1, 0.553, 0.684, 0.9])
+def test_fopid_fractional_integral_of_a_step_is_t_to_the_lambda(lam: float) -> None:
+    """D^-lam of a unit step, through the controller's own sections (the left Riemann sum of the
+    step, then s^(1-lam)), is within 1 % of t^lam / Gamma(1 + lam) from 0.1 s to 1000 s."""
+    ctrl = FOPID({"Kp": 0.0, "Ki": 1.0, "Kd": 0.0, "lam": lam, "mu": 0.5})
+    dt = ctrl.dt
+    t = np.arange(int(1000 / dt) + 1) * dt
+    y = signal.sosfilt(ctrl._sos_int[0, 0], t)  # the integral of the step at t_k is k dt
+    keep = (t >= 0.1) & (t <= 1000.0)
+    rel = np.abs(y[keep] / (t[keep] ** lam / gamma(1 + lam)) - 1)
+    assert rel.max() < 0.01  # measured: 0.8 % at worst
+
+
+@pytest.mark.parametrize(("lam", "mu"), [(0.684, 0.745), (0.553, 0.989), (0.3, 0.2), (0.95, 0.05), (0.5, 1.0)])
+def test_fopid_default_operators_within_1_db_and_5_deg(lam: float, mu: float) -> None:
+    ctrl = FOPID({"Kp": 1.0, "Ki": 1.0, "Kd": 1.0, "lam": lam, "mu": mu})
+    w = np.logspace(np.log10(ACCURACY_BAND[0]), np.log10(ACCURACY_BAND[1]), 200)
+    resp = ctrl.frequency_response(w)
+    for key, alpha in (("integral_fraction", 1 - lam), ("derivative", mu), ("integral", -lam)):
+        ratio = resp[key][0] / (1j * w) ** alpha
+        assert np.abs(20 * np.log10(np.abs(ratio))).max() <= 1.0, key
+        assert np.abs(np.angle(ratio, deg=True)).max() <= 5.0, key
+    # finite, non-zero DC gain of s^(1-lam): the integrator in front of it survives
+    dc = ctrl.frequency_response(np.array([1e-9]))["integral_fraction"][0, 0]
+    assert 0.0 < abs(dc) < np.inf and abs(dc) == pytest.approx(DEFAULT_BAND[0] ** (1 - lam), rel=1e-2)
+
+
+def test_fopid_derivative_is_continuous_as_mu_goes_to_one() -> None:
+    nyq = np.array([np.pi / 0.01])
+    gains = [abs(FOPID({"Kp": 0, "Ki": 0, "Kd": 1, "lam": 0.5, "mu": mu}).frequency_response(nyq)["derivative"][0, 0])
+             for mu in (0.989, 0.999, 1 - 1e-9, 1.0)]
+    assert gains[-1] == pytest.approx(2 / 0.01)  # the backward difference at Nyquist
+    assert np.all(np.diff(gains) > 0) and gains[0] > 0.8 * gains[-1]  # no K / (1 - mu) blow-up, no jump
+    env = gym.make("agv_env/DoubleLaneChange-v0")
+    obs, _ = env.reset(seed=2)
+    near = FOPID({"Kp": 1.2, "Ki": 0.4, "Kd": 0.15, "lam": 0.7, "mu": 1 - 1e-7})
+    one = FOPID({"Kp": 1.2, "Ki": 0.4, "Kd": 0.15, "lam": 0.7, "mu": 1.0})
+    for k in range(300):
+        a, _ = one.predict(obs, episode_start=np.array([k == 0]))
+        near.predict(obs, episode_start=np.array([k == 0]))
+        np.testing.assert_allclose(near.last_demands, one.last_demands, rtol=1e-5, atol=1e-6)
+        obs, *_ = env.step(a)
+
+
+def test_integral_action_leaves_no_steady_speed_error_under_a_constant_load() -> None:
+    """On a circle the drag and rolling load are constant. PID's integrator removes the speed
+    error; FOPID's D^-lam (lam = 0.8 in the default preset) is a true integrator times s^(1-lam),
+    so the error decays like t^-lam with no floor (the refined filter's zero at s = 0 used to leave
+    0.005-0.01 m/s for good)."""
+    env = gym.make("agv_env/Circle-v0", horizon=120.0, max_episode_steps=12000)
+    marks = {}
+    for name in ("fopid", "pid"):
+        ctrl = CONTROLLERS[name].for_env(env, preset="default")
+        obs, _ = env.reset(seed=0)
+        for k in range(12000):
+            a, _ = ctrl.predict(obs, episode_start=np.array([k == 0]))
+            obs, _, terminated, truncated, info = env.step(a)
+            assert not terminated
+            if (k + 1) % 3000 == 0:
+                marks[name, (k + 1) // 100] = abs(info["speed_error"])
+    assert marks["pid", 60] < 1e-6 and marks["pid", 120] < 1e-6
+    lam = FOPID.presets()["default"]["gains"]["lam"]
+    for t in (30, 60):  # measured: 0.0055, 0.0031, 0.0018 m/s at 30, 60, 120 s
+        assert marks["fopid", 2 * t] / marks["fopid", t] == pytest.approx(2.0 ** -lam, abs=0.08)
