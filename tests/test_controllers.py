@@ -16,8 +16,8 @@ from agv_env import OBS_INDEX as I
 from agv_env import VehicleParams
 from agv_env.actuators import drive_current_voltage, steer_servo_voltage
 from controllers import CONTROLLERS, FOPID, PID, STSMC
-from controllers.fopid import ACCURACY_BAND, DEFAULT_BAND
 from controllers import _kernels as CK
+from controllers.fopid import ACCURACY_BAND, DEFAULT_BAND
 from controllers.fractional import (
     discrete_operator,
     grunwald_weights,
