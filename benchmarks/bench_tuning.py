@@ -1,7 +1,10 @@
 """Wall time of GA and PSO tuning (population 20, generations 20) against the thesis's.
 
-Thesis Table 4.2: GA 2352.36 s and PSO 4063.89 s (MATLAB/Simulink) for the STSMC. Target here:
-<= 5 s each on this project's 2-core machine. Prints a table and writes JSON under ``--out``.
+Thesis Table 4.2: GA 2352.36 s and PSO 4063.89 s (MATLAB/Simulink) for the STSMC, one
+simulation per candidate. Here every candidate is scored from the four starts of
+``controllers.tuning.START_SEEDS`` (1,600 20-s episodes per search). Target: <= 10 s each on this
+project's 2-core machine. Prints a table with every optimizer setting and writes JSON under
+``--out``.
 
     python benchmarks/bench_tuning.py
     python benchmarks/bench_tuning.py --pop 4 --gens 2 --controllers stsmc   # smoke run
@@ -20,7 +23,7 @@ from controllers.tuning import tune
 
 THESIS_WALL_S = {"ga": 2352.36, "pso": 4063.89}
 THESIS_COST = {"ga": 0.808924, "pso": 0.171914}
-TARGET_S = 5.0
+TARGET_S = 10.0
 
 
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
@@ -40,7 +43,8 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                          "best_cost": res["best_cost"], "evaluations": res["evaluations"],
                          "thesis_wall_time_s": THESIS_WALL_S[method] if controller == "stsmc" else None,
                          "thesis_cost": THESIS_COST[method] if controller == "stsmc" else None,
-                         "met": res["wall_time_s"] <= TARGET_S})
+                         "optimizer": res["optimizer"], "start_seeds": res["cost"]["start_seeds"],
+                         "on_bound": res["bounds"]["on_bound"], "met": res["wall_time_s"] <= TARGET_S})
             print(f"{controller} {method}: {res['wall_time_s']:.2f} s, cost {res['best_cost']:.4g}", flush=True)
     print("\n| controller | method | pop x gens | wall time [s] | thesis [s] | speed-up | best ITAE | thesis ITAE "
           f"| <= {TARGET_S:g} s |")
@@ -51,6 +55,10 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
         print(f"| {r['controller']} | {r['method']} | {args.pop}x{args.gens} | {r['wall_time_s']:.2f} | "
               f"{thesis if thesis else '-'} | {up} | {r['best_cost']:.4g} | {r['thesis_cost'] or '-'} "
               f"| {'yes' if r['met'] else 'NO'} |")
+    print("\noptimizer settings:")
+    for method in ("ga", "pso"):
+        settings = next(r["optimizer"] for r in rows if r["method"] == method)
+        print(f"- {method}: " + "; ".join(f"{k} = {v}" for k, v in settings.items()))
     path = Path(args.out) / "bench_tuning.json"
     write_json_atomic(path, {"pop": args.pop, "gens": args.gens, "seed": args.seed, "cpus": os.cpu_count(),
                              "rows": rows})

@@ -127,7 +127,9 @@ def stsmc_step(obs, gains, m, mode, dt, k_lat, implicit, mem, reset, act, dem): 
         # speed channel
         ev = o[O_SE]
         s2 = c2 * mi[2] + ev
-        force_eq = mass * (c2 * ev + o[O_AREF]) + resistance_force(m[L.P_M], m[L.P_CRR], m[L.P_KAERO], vx)
+        force_eq = mass * (c2 * ev + o[O_AREF])
+        if mode != L.MODE_IDEAL:  # the ideal plant applies the acceleration with no resistance
+            force_eq += resistance_force(m[L.P_M], m[L.P_CRR], m[L.P_KAERO], vx)
         v2, z2 = super_twisting(s2, mi[1], k1, k2, dt, implicit)
         force = force_eq - mass * v2
         # saturation and anti-windup (a larger z lowers the demand: b > 0)

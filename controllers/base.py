@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Mapping
 from importlib import resources
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -13,6 +15,13 @@ from agv_env import _layout as L
 from agv_env.core import ACTION_MODES
 from agv_env.dynamics import pack_params
 from agv_env.params import VehicleParams, resolve_params
+
+
+def user_presets_dir() -> Path:
+    """The folder of user presets: ``$AGV_PRESETS_DIR``, else ``~/.config/agv-env/presets``
+    (``agv tune --save-preset`` writes there; the installed package is never written)."""
+    env = os.environ.get("AGV_PRESETS_DIR")
+    return Path(env) if env else Path.home() / ".config" / "agv-env" / "presets"
 
 
 class ScriptedController:
@@ -98,15 +107,31 @@ class ScriptedController:
         return cls(gains, **kwargs)
 
     @classmethod
-    def presets(cls) -> dict[str, dict[str, Any]]:
-        """The shipped presets of this controller: name -> record (gains, cost, command, seed...)."""
-        text = resources.files("controllers").joinpath("presets", cls.PRESET_FILE).read_text()
-        return json.loads(text)
+    def presets(cls, presets_dir: str | os.PathLike[str] | None = None) -> dict[str, dict[str, Any]]:
+        """The presets of this controller: name -> record (gains, cost, command, seed...): the
+        shipped ones, then those of ``presets_dir`` (default: :func:`user_presets_dir`, if it has
+        a file for this controller), which may add names but never replace a shipped one."""
+        shipped = Path(str(resources.files("controllers").joinpath("presets", cls.PRESET_FILE)))
+        table: dict[str, dict[str, Any]] = json.loads(shipped.read_text())
+        user = (Path(presets_dir) if presets_dir is not None else user_presets_dir()) / cls.PRESET_FILE
+        if user.is_file():
+            try:
+                extra = json.loads(user.read_text())
+            except (OSError, ValueError) as exc:
+                raise ValueError(f"cannot read user presets {str(user)!r}: {exc}") from exc
+            if user.resolve() != shipped.resolve():
+                clash = sorted(set(extra) & set(table))
+                if clash:
+                    raise ValueError(f"user presets in {str(user)!r} reuse shipped names {clash}; rename them")
+            table.update(extra)
+        return table
 
     @classmethod
-    def from_preset(cls, name: str, **kwargs: Any) -> ScriptedController:
-        """Load shipped gains by name (e.g. ``"pso"``, ``"ga"``, ``"thesis-pso"``)."""
-        table = cls.presets()
+    def from_preset(cls, name: str, presets_dir: str | os.PathLike[str] | None = None,
+                    **kwargs: Any) -> ScriptedController:
+        """Load gains by name: a shipped preset (e.g. ``"pso"``, ``"ga"``, ``"thesis-pso"``) or one
+        saved by ``agv tune --save-preset`` in ``presets_dir`` (default: the user folder)."""
+        table = cls.presets(presets_dir)
         if name not in table:
             raise ValueError(f"unknown {cls.__name__} preset {name!r}; valid presets: {', '.join(table)}")
         record = table[name]

@@ -371,3 +371,48 @@ def test_integral_action_leaves_no_steady_speed_error_under_a_constant_load() ->
     lam = FOPID.presets()["default"]["gains"]["lam"]
     for t in (30, 60):  # measured: 0.0055, 0.0031, 0.0018 m/s at 30, 60, 120 s
         assert marks["fopid", 2 * t] / marks["fopid", t] == pytest.approx(2.0 ** -lam, abs=0.08)
+
+
+def test_stsmc_model_matches_the_ideal_plant() -> None:
+    """In ``ideal`` mode the plant has no rolling or aerodynamic resistance, so neither has the
+    controller's equivalent force: the speed error is then nothing but the initial noise decaying."""
+    env = gym.make("agv_env/SineHeading-v0", action_mode="ideal", initial_noise=0.0)
+    ctrl = STSMC.for_env(env, preset="default")
+    obs, _ = env.reset(seed=0)
+    errs = []
+    for k in range(2000):
+        a, _ = ctrl.predict(obs, episode_start=np.array([k == 0]))
+        obs, _, _, _, info = env.step(a)
+        errs.append(info["speed_error"])
+    assert np.sqrt(np.mean(np.square(errs))) < 1e-6  # was 5.8e-4 m/s with the resistance modelled
+
+
+# ITAE-tuned FOPID and PID gains are fitted to the sine heading (the cost of eq. 3.92 charges no
+# effort and no lateral error) and some leave other paths with half-stiffness tyres: README lists them
+HOLD_EVERYWHERE = [("stsmc", "default"), ("stsmc", "ga"), ("stsmc", "pso"), ("fopid", "default"),
+                   ("pid", "default"), ("pid", "pso")]
+TUNED = [(name, preset) for name in ("stsmc", "fopid", "pid") for preset in ("ga", "pso")]
+
+
+@pytest.mark.parametrize(("name", "preset"), HOLD_EVERYWHERE)
+def test_presets_hold_every_scenario_on_ten_seeds(name: str, preset: str) -> None:
+    from agv_env.evaluation import rollout
+
+    ctrl = CONTROLLERS[name].from_preset(preset)
+    for scenario in SCENARIOS:
+        for params in PARAMS:
+            traces = rollout(ctrl, list(range(10)), scenario=scenario, params=params)
+            assert not traces["terminated"].any(), (scenario, params, np.flatnonzero(traces["terminated"]))
+
+
+@pytest.mark.parametrize(("name", "preset"), TUNED)
+def test_tuned_presets_hold_their_tuning_scenario_on_ten_seeds(name: str, preset: str) -> None:
+    """Scored from four starts in tuning, checked on ten (nominal vehicle, as tuned): no seed
+    falls into an oscillation (the single-start PID pso did on seed 3: 0.444 rad heading RMS)."""
+    from agv_env.evaluation import rollout
+
+    ctrl = CONTROLLERS[name].from_preset(preset)
+    traces = rollout(ctrl, list(range(10)), scenario="sine_heading", params="thesis")  # as tuned
+    assert not traces["terminated"].any()
+    rms = np.sqrt(np.mean(traces["heading_error"][200:] ** 2, axis=0))
+    assert rms.max() < 0.05, rms

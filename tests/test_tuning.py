@@ -78,7 +78,7 @@ def test_agv_tune_cli_rejects_bad_input(tmp_path: Path) -> None:
     assert res.returncode == 2 and "must be >= 2" in res.stderr
     res = subprocess.run([*run, "--controller", "pid", "--action-mode", "torque"], capture_output=True, text=True,
                          cwd=ROOT)
-    assert res.returncode == 2 and "valid choices: voltage, setpoint, ideal" in res.stderr
+    assert res.returncode == 2 and "invalid choice: 'torque'" in res.stderr and "ideal" in res.stderr
     assert not (tmp_path / "x.json").exists()
 
 
@@ -89,3 +89,58 @@ def test_bench_tuning_smoke(tmp_path: Path) -> None:
     assert "| pid | ga | 4x2 |" in res.stdout
     rows = json.loads((tmp_path / "bench_tuning.json").read_text())["rows"]
     assert [r["method"] for r in rows] == ["ga", "pso"] and all(r["wall_time_s"] > 0 for r in rows)
+
+
+def test_pso_is_the_standard_constriction_pso_and_every_setting_is_recorded() -> None:
+    from controllers.tuning import optimizer
+
+    algo, settings = optimizer("pso", 20)
+    assert (algo.w, algo.c1, algo.c2, algo.adaptive, algo.pertube_best) == (0.7298, 1.49618, 1.49618, False, False)
+    assert settings["w"] == 0.7298 and settings["c1"] == settings["c2"] == 1.49618 and settings["adaptive"] is False
+    adaptive, rec = optimizer("pso-adaptive", 20)
+    assert adaptive.adaptive and adaptive.pertube_best and rec["adaptive"] is True
+    ga, rec = optimizer("ga", 20)
+    assert rec["crossover"] == "SBX" and rec["crossover_eta"] == ga.mating.crossover.eta.value
+    assert rec["mutation_eta"] == ga.mating.mutation.eta.value and rec["selection"] == "binary tournament"
+    res = tune("fopid", "pso", pop=4, gens=2, seed=0, horizon=2.0, seeds=(0, 1))
+    assert res["optimizer"]["w"] == 0.7298 and res["cost"]["start_seeds"] == [0, 1]
+    # decades are searched on a log scale, the fractional orders linearly
+    assert "lam_heading" not in res["bounds"]["log_scale"] and "mu_speed" not in res["bounds"]["log_scale"]
+    assert "Kp_heading" in res["bounds"]["log_scale"] and isinstance(res["bounds"]["on_bound"], list)
+
+
+def test_fractional_orders_are_drawn_linearly() -> None:
+    res = tune("fopid", "ga", pop=40, gens=2, seed=0, horizon=0.5, seeds=(0,))
+    assert res["bounds"]["log_scale"] == ["Kp_heading", "Ki_heading", "Kd_heading", "Kp_speed", "Ki_speed",
+                                          "Kd_speed"]
+
+
+def test_population_cost_is_the_mean_over_starts_and_parameter_sets() -> None:
+    good = STSMC.presets()["default"]["gains"]
+    x = np.array([[good[k] for k in STSMC.GAIN_NAMES], [1.0, 1.0, -1.0, -1.0]])
+    both = population_costs("stsmc", x, seeds=(0, 3), param_sets=("thesis", "thesis_perturbed"), horizon=3.0)
+    parts = [rollout_costs(STSMC(x), seeds=[s, s], params=p, horizon=3.0)["cost"]
+             for s in (0, 3) for p in ("thesis", "thesis_perturbed")]
+    np.testing.assert_allclose(both, np.mean(parts, axis=0), rtol=1e-12)
+    # different starts really differ
+    assert parts[0][0] != parts[2][0]
+
+
+def test_save_preset_goes_to_the_user_folder_never_the_package(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    from importlib import resources
+
+    shipped = Path(str(resources.files("controllers").joinpath("presets", "pid.json")))
+    before = shipped.read_bytes()
+    monkeypatch.setenv("AGV_PRESETS_DIR", str(tmp_path / "user"))
+    argv = ["tune", "--controller", "pid", "--method", "ga", "--pop", "4", "--gens", "2", "--seeds", "0",
+            "--out", str(tmp_path / "g.json"), "--save-preset", "mine", "--quiet"]
+    assert main(argv) == 0
+    assert shipped.read_bytes() == before
+    saved = json.loads((tmp_path / "user" / "pid.json").read_text())["mine"]
+    assert saved["optimizer"]["algorithm"].startswith("GA") and saved["command"].startswith("agv tune")
+    ctrl = PID.from_preset("mine")
+    assert ctrl.gain_dict() == pytest.approx(saved["gains"])
+    other = tmp_path / "other"
+    assert main([*argv[:-3], "--save-preset", "ga", "--presets-dir", str(other), "--quiet"]) == 0
+    with pytest.raises(ValueError, match="reuse shipped names"):
+        PID.from_preset("ga", presets_dir=other)

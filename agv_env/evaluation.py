@@ -1,0 +1,99 @@
+"""Batched evaluation: run any policy with the SB3 ``predict`` protocol (a scripted controller or
+a trained agent) on one vector env, one episode per seed, and score every episode with
+:func:`agv_env.metrics.episode_metrics`. Tuning reports, tests and benchmarks share it.
+
+>>> from agv_env.evaluation import rollout
+>>> class Hold:
+...     def predict(self, obs, state=None, episode_start=None, deterministic=True):
+...         return np.zeros((len(obs), 2), dtype=np.float32), state
+>>> traces = rollout(Hold(), seeds=[0, 1], scenario="circle", action_mode="ideal", horizon=0.5)
+>>> traces["lateral_error"].shape, traces["terminated"].tolist()
+((50, 2), [False, False])
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+import numpy as np
+
+from agv_env.metrics import episode_metrics
+
+__all__ = ["Predictor", "episode_table", "rollout"]
+
+TRACE_FIELDS = ("t", "heading_error", "speed_error", "lateral_error", "heading", "heading_ref", "speed",
+                "speed_ref", "u_steer", "u_drive", "x", "y", "x_ref", "y_ref")
+
+
+class Predictor(Protocol):
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
+
+
+def rollout(policy: Predictor, seeds: Sequence[int], **env_kwargs: Any) -> dict[str, Any]:
+    """One episode per seed, all in one :class:`agv_env.envs.TrackingVectorEnv`.
+
+    :param policy: anything with the SB3 ``predict`` protocol, batched
+    :param seeds: reset seed of each episode (sub-env i is reset with ``seeds[i]``)
+    :param env_kwargs: the env's keyword arguments (scenario, params, action_mode, horizon, ...)
+    :return: the info fields of :data:`TRACE_FIELDS` as (T, N) arrays (rows after an episode ended
+        repeat its last values), ``actions`` (T, N, 2), ``length`` (N,) steps, ``terminated``
+        (N,), ``compute_s`` (T,) seconds per batched ``predict`` call, and the env's ``config``
+    """
+    from agv_env.envs import TrackingVectorEnv
+
+    n = len(seeds)
+    env = TrackingVectorEnv(n, **env_kwargs)
+    obs, info = env.reset(seed=[int(s) for s in seeds])
+    steps = max(1, round(env.config["horizon"] * env.config["control_frequency"]))
+    out = {k: np.zeros((steps, n)) for k in TRACE_FIELDS}
+    actions = np.zeros((steps, n, 2))
+    compute = np.zeros(steps)
+    alive = np.ones(n, dtype=np.bool_)
+    length = np.full(n, steps)
+    terminated_any = np.zeros(n, dtype=np.bool_)
+    start = np.ones(n, dtype=np.bool_)
+    last = {k: np.asarray(info[k], dtype=float).copy() for k in TRACE_FIELDS}
+    for k in range(steps):
+        t0 = time.perf_counter()
+        act, _ = policy.predict(obs, episode_start=start, deterministic=True)
+        compute[k] = time.perf_counter() - t0
+        start[:] = False
+        act = np.asarray(act, dtype=np.float64).reshape(n, 2)
+        obs, _, terminated, truncated, info = env.step(act)
+        for key in TRACE_FIELDS:
+            last[key] = np.where(alive, info[key], last[key])
+            out[key][k] = last[key]
+        actions[k] = np.where(alive[:, None], act, actions[k - 1] if k else 0.0)
+        ended = alive & (terminated | truncated)
+        terminated_any |= alive & terminated
+        length[ended] = k + 1
+        alive &= ~ended
+        if not alive.any():
+            for key in TRACE_FIELDS:
+                out[key] = out[key][:k + 1]
+            actions, compute = actions[:k + 1], compute[:k + 1]
+            break
+    env.close()
+    return {**out, "actions": actions, "length": length, "terminated": terminated_any, "compute_s": compute,
+            "config": env.config}
+
+
+def episode_table(traces: dict[str, Any]) -> list[dict[str, Any]]:
+    """:func:`agv_env.metrics.episode_metrics` of every episode of a :func:`rollout`, with the
+    input limits of the env's action mode; compute times are per batched call divided by N."""
+    cfg = traces["config"]
+    p = cfg["params"]
+    mode = cfg["action_mode"]
+    limits = (p.steering.max_voltage, p.drive.max_voltage) if mode != "ideal" else (p.max_steer_angle, p.max_accel)
+    n = traces["length"].shape[0]
+    rows = []
+    for i in range(n):
+        m = int(traces["length"][i])
+        u = np.stack([traces["u_steer"][:m, i], traces["u_drive"][:m, i]], axis=1)
+        rows.append(episode_metrics(traces["t"][:m, i], traces["heading_error"][:m, i], traces["speed_error"][:m, i],
+                                    traces["lateral_error"][:m, i], u, limits, bool(traces["terminated"][i]),
+                                    traces["compute_s"][:m] / n))
+    return rows
