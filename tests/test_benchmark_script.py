@@ -45,8 +45,8 @@ def test_make_vec_sync_mode_wraps_single_envs_alike() -> None:
 
 def test_controller_report_smoke(tmp_path: Path) -> None:
     res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "controller_report.py"), "--horizon", "1",
-                          "--presets", "default", "--seeds", "2", "--out", str(tmp_path)], capture_output=True, text=True,
-                         timeout=600, check=True, cwd=ROOT)
+                          "--presets", "default", "--seeds", "2", "--out", str(tmp_path)], capture_output=True,
+                         text=True, timeout=600, check=True, cwd=ROOT)
     assert "| stsmc | default | 20/20 |" in res.stdout and "explicit" in res.stdout
     data = json.loads((tmp_path / "controllers.json").read_text())
     assert [r["controller"] for r in data["results"]] == ["stsmc", "fopid", "pid"]
