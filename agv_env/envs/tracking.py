@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -23,7 +24,7 @@ def _check_render_mode(render_mode: str | None, valid: tuple[str, ...]) -> None:
         raise ValueError(f"unknown render_mode {render_mode!r}; valid choices: None, {', '.join(valid)}")
 
 
-def batch_rngs(seed: int | list[int | None] | None, n: int,
+def batch_rngs(seed: int | Sequence[int | None] | None, n: int,
                current: list[np.random.Generator] | None) -> list[np.random.Generator]:
     """One generator per sub-env: sub-env i gets ``seed + i`` (the Gymnasium and SB3
     convention); ``seed=None`` keeps existing generators or draws fresh entropy."""
@@ -260,7 +261,7 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
         self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
         self._mask = np.ones(self.num_envs, dtype=np.bool_)
 
-    def reset(self, *, seed: int | list[int | None] | None = None,
+    def reset(self, *, seed: int | Sequence[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
         self._rngs = batch_rngs(seed, self.num_envs, self._rngs)
