@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from agv_env._layout import INFO_FIELDS, OBS_FIELDS, OBS_INDEX, REWARD_TERMS
 from agv_env.core import ACTION_MODES, TYRE_MODELS, default_config
 from agv_env.dynamics import error_model
+from agv_env.layout import INFO_FIELDS, OBS_FIELDS, OBS_INDEX, REWARD_TERMS
 from agv_env.params import MotorParams, VehicleParams
 from agv_env.references import SCENARIOS
 
@@ -18,7 +18,6 @@ __version__ = "0.1.0"
 
 _ENTRY = "agv_env.envs.tracking:TrackingEnv"
 _VECTOR_ENTRY = "agv_env.envs.tracking:TrackingVectorEnv"
-MAX_EPISODE_STEPS = 2000  # 20 s at the default 100 Hz
 
 #: id -> default keyword arguments
 ENV_IDS: dict[str, dict[str, str]] = {
@@ -28,6 +27,7 @@ ENV_IDS: dict[str, dict[str, str]] = {
     "agv_env/Circle-v0": {"scenario": "circle"},
     "agv_env/DoubleLaneChange-v0": {"scenario": "double_lane_change"},
     "agv_env/FigureEight-v0": {"scenario": "figure_eight"},
+    "agv_env/RandomRoad-v0": {"scenario": "random_road"},
 }
 
 
@@ -35,8 +35,8 @@ def _register() -> None:
     for env_id, kwargs in ENV_IDS.items():
         if env_id in gym.registry:
             continue
-        gym.register(id=env_id, entry_point=_ENTRY, vector_entry_point=_VECTOR_ENTRY,
-                     max_episode_steps=MAX_EPISODE_STEPS, kwargs=dict(kwargs))
+        # no max_episode_steps: the env truncates at its own horizon, so horizon= is the one source
+        gym.register(id=env_id, entry_point=_ENTRY, vector_entry_point=_VECTOR_ENTRY, kwargs=dict(kwargs))
 
 
 _register()

@@ -15,11 +15,10 @@ import types
 
 from numba import njit, prange
 
-from agv_env import _layout as L
-from agv_env._layout import (
-    C_CORRIDOR,
+from agv_env import layout as L
+from agv_env.actuators import action_to_inputs, motor_peak_inside, motor_step, resistance_force, steady_drive
+from agv_env.layout import (
     C_DTCTRL,
-    C_DTREF,
     C_DTSIM,
     C_HI,
     C_HSTEPS,
@@ -27,22 +26,23 @@ from agv_env._layout import (
     C_MODE,
     C_NSUB,
     C_PREVIEW,
-    C_TIMING,
     C_TYRE,
-    C_W_ALIVE,
-    C_W_EFFORT,
-    C_W_HEAD,
-    C_W_LAT,
-    C_W_RATE,
-    C_W_SPEED,
+    C_W0,
     C_WINDOW,
+    M_CORRIDOR,
+    M_DT,
+    M_LEN,
+    M_OFF,
+    M_PSI0,
+    M_SCEN,
+    M_TIMING,
     MODE_IDEAL,
-    MODE_SETPOINT,
-    N_INFO,
+    N_OUT,
     N_PREVIEW,
     N_REWARD,
     N_STATE,
-    P_AMAX,
+    OUT_REWARD,
+    OUT_REWARD0,
     P_CF,
     P_CR,
     P_CRR,
@@ -58,13 +58,10 @@ from agv_env._layout import (
     P_DN,
     P_DR,
     P_DREAL,
-    P_DV,
     P_INV_IZ,
     P_INV_L,
     P_INV_M,
     P_KAERO,
-    P_KD,
-    P_KP,
     P_LF,
     P_LR,
     P_M,
@@ -80,7 +77,6 @@ from agv_env._layout import (
     P_SN,
     P_SR,
     P_SREAL,
-    P_SV,
     R_KAPPA,
     R_PSI,
     R_PSID,
@@ -111,8 +107,13 @@ from agv_env._layout import (
     TIMING_TIME,
     TYRE_LINEAR,
     TYRE_SATURATED,
+    W_ALIVE,
+    W_EFFORT,
+    W_HEAD,
+    W_LAT,
+    W_RATE,
+    W_SPEED,
 )
-from agv_env.actuators import drive_current_voltage, motor_peak_inside, motor_step, steer_servo_voltage
 from agv_env.params import GRAVITY
 
 V_KIN_LOW = 0.5  # below this speed the bicycle is purely kinematic [m/s]
@@ -120,7 +121,6 @@ V_KIN_HIGH = 1.5  # above this speed it is purely dynamic [m/s]
 TAU_KIN = 0.05  # relaxation of (vy, r) to their kinematic values at low speed [s]
 TWO_PI = 2.0 * math.pi
 INV_TWO_PI = 1.0 / TWO_PI
-V_ROLL = 0.1  # speed scale that smooths the sign of rolling resistance near standstill [m/s]
 
 _jit = njit(cache=True, nogil=True)
 
@@ -236,13 +236,6 @@ def steering_motor_substep(p, s, u, dt):  # type: ignore[no-untyped-def]
 
 
 @_jit
-def resistance_force(mass, rolling, k_aero, vx):  # type: ignore[no-untyped-def]
-    """Rolling resistance plus aerodynamic drag opposing speed vx [N] (math.tanh, not np.tanh:
-    the same libm call compiled and interpreted, so the two agree to the last bit)."""
-    return rolling * mass * GRAVITY * math.tanh(vx / V_ROLL) + k_aero * vx * abs(vx)
-
-
-@_jit
 def drive_load_torque(p, vx):  # type: ignore[no-untyped-def]
     """Rolling resistance plus aerodynamic drag, reflected to the drive rotor [N m]."""
     return resistance_force(p[P_M], p[P_CRR], p[P_KAERO], vx) * p[P_RW] / p[P_DN]
@@ -347,11 +340,16 @@ def wrap_angle(a):  # type: ignore[no-untyped-def]
 
 
 @_jit
-def observe_one(i, s, ref, cfg, obs, out):  # type: ignore[no-untyped-def]
-    """Project onto the reference; fill obs[i] (clipped to its bounds) and the info part of out[i].
+def observe_one(i, s, bank, meta, cfg, obs, out):  # type: ignore[no-untyped-def]
+    """Project onto vehicle i's reference; fill obs[i] (clipped to its bounds) and the info part
+    of out[i].
 
     Returns the signed lateral error (reference minus actual, left of the vehicle positive).
     """
+    mi = meta[i]
+    off = int(mi[M_OFF])
+    ref = bank[off:off + int(mi[M_LEN])]
+    dt_ref = mi[M_DT]
     x, y, psi, vy, r, vx = s[S_X], s[S_Y], s[S_PSI], s[S_VY], s[S_R], s[S_VX]
     f = project(ref, x, y, s[S_IDX], int(cfg[C_WINDOW]))
     s[S_IDX] = f
@@ -361,8 +359,8 @@ def observe_one(i, s, ref, cfg, obs, out):  # type: ignore[no-untyped-def]
     psip = lerp(ref, jp, ap, R_PSI)
     sp, cp = math.sin(psip), math.cos(psip)
     e_lat = -sp * (xp - x) + cp * (yp - y)
-    if cfg[C_TIMING] == TIMING_TIME:
-        base = s[S_K] * cfg[C_DTCTRL] / cfg[C_DTREF]
+    if mi[M_TIMING] == TIMING_TIME:
+        base = s[S_K] * cfg[C_DTCTRL] / dt_ref
     else:
         base = f
     jb, ab = ref_index(ref, base)
@@ -388,7 +386,7 @@ def observe_one(i, s, ref, cfg, obs, out):  # type: ignore[no-untyped-def]
     o[L.O_REF_SPEED] = vd
     o[L.O_REF_ACCEL] = lerp(ref, jb, ab, R_VD)
     for j in range(N_PREVIEW):
-        o[L.O_PREVIEW + j] = ref_interp(ref, base + cfg[C_PREVIEW + j], R_KAPPA)
+        o[L.O_PREVIEW + j] = ref_interp(ref, base + cfg[C_PREVIEW + j] / dt_ref, R_KAPPA)
     for j in range(o.shape[0]):
         v = o[j]
         if v != v:  # NaN never leaves the env: the step is flagged terminated instead
@@ -411,6 +409,7 @@ def observe_one(i, s, ref, cfg, obs, out):  # type: ignore[no-untyped-def]
     n[L.I_SPEED_REF] = vd
     n[L.I_U_STEER] = s[S_US]
     n[L.I_U_DRIVE] = s[S_UD]
+    n[L.I_SCENARIO] = mi[M_SCEN]
     return e_lat
 
 
@@ -424,29 +423,19 @@ def advance_one(s, p, cfg, a0, a1):  # type: ignore[no-untyped-def]
     tyre = int(cfg[C_TYRE])
     nsub = int(cfg[C_NSUB])
     dt = cfg[C_DTSIM]
-    if mode == MODE_IDEAL:
-        delta_new = a0 * p[P_DMAX]
-        accel = a1 * p[P_AMAX]
-        s[S_DRATE] = (delta_new - s[S_DELTA]) / cfg[C_DTCTRL]
-        s[S_DELTA] = delta_new
-        s[S_US] = delta_new
-        s[S_UD] = accel
+    us, ud = action_to_inputs(mode, p, a0, a1, s[S_DELTA], s[S_DRATE], s[S_VX])
+    s[S_US] = us
+    s[S_UD] = ud
+    if mode == MODE_IDEAL:  # us: road-wheel angle, ud: acceleration, applied at once
+        s[S_DRATE] = (us - s[S_DELTA]) / cfg[C_DTCTRL]
+        s[S_DELTA] = us
         for _ in range(nsub):
             vx0 = s[S_VX]
-            vx1 = vx0 + accel * dt
-            body_rk4(p, tyre, dt, s, delta_new, delta_new, vx0, vx1)
+            vx1 = vx0 + ud * dt
+            body_rk4(p, tyre, dt, s, us, us, vx0, vx1)
             s[S_VX] = vx1
         s[S_DW] = s[S_VX] * p[P_DN] / p[P_RW]
         return
-    if mode == MODE_SETPOINT:
-        us = steer_servo_voltage(p[P_KP], p[P_KD], p[P_SV], a0 * p[P_DMAX], s[S_DELTA], s[S_DRATE])
-        ud = drive_current_voltage(p[P_DR], p[P_DKB], p[P_DN], p[P_RW], p[P_DV],
-                                   a1 * p[P_DKB] * p[P_DI], s[S_VX])
-    else:
-        us = a0 * p[P_SV]
-        ud = a1 * p[P_DV]
-    s[S_US] = us
-    s[S_UD] = ud
     inv_ns = 1.0 / p[P_SN]
     v_per_w = p[P_RW] / p[P_DN]
     for _ in range(nsub):
@@ -462,18 +451,20 @@ def advance_one(s, p, cfg, a0, a1):  # type: ignore[no-untyped-def]
     s[S_DRATE] = s[S_SW] * inv_ns
 
 
-def _step_impl(state, params, ref, cfg, action, skip, obs, out, flags):  # type: ignore[no-untyped-def]
-    """Step every vehicle i with ``skip[i] == False``; fill obs, out (info fields then reward
-    terms) and flags.
+def _step_impl(state, params, bank, meta, cfg, action, skip, obs, out, flags):  # type: ignore[no-untyped-def]
+    """Step every vehicle i with ``skip[i] == False``; fill obs, out (info fields, reward terms,
+    reward) and flags.
 
     Returns -1, or the first row whose action is not finite, in which case nothing is stepped.
-    ``flags[i, 0]``: terminated (left the corridor or a non-finite state), ``flags[i, 1]``:
+    ``flags[i, 0]``: terminated (left its corridor or a non-finite state), ``flags[i, 1]``:
     truncated (horizon reached). Finite actions are clipped to [-1, 1].
     """
     n = state.shape[0]
     for i in range(n):
         if not (math.isfinite(action[i, 0]) and math.isfinite(action[i, 1])):
             return i
+    w0 = C_W0
+    r0 = OUT_REWARD0
     for i in prange(n):
         if skip[i]:
             continue
@@ -482,7 +473,7 @@ def _step_impl(state, params, ref, cfg, action, skip, obs, out, flags):  # type:
         a1 = min(max(action[i, 1], -1.0), 1.0)
         advance_one(s, params[i], cfg, a0, a1)
         s[S_K] += 1.0
-        e_lat = observe_one(i, s, ref, cfg, obs, out)
+        e_lat = observe_one(i, s, bank, meta, cfg, obs, out)
         finite = True
         for j in range(N_STATE):
             if not math.isfinite(s[j]):
@@ -494,30 +485,52 @@ def _step_impl(state, params, ref, cfg, action, skip, obs, out, flags):  # type:
         s[S_A1] = a1
         rw = out[i]
         if finite:
-            rw[N_INFO] = -cfg[C_W_LAT] * e_lat * e_lat
+            rw[r0 + W_LAT] = -cfg[w0 + W_LAT] * e_lat * e_lat
             e_psi, e_v = o[L.O_HEADING_ERROR], o[L.O_SPEED_ERROR]  # float32: a product, not ** 2, is
-            rw[N_INFO + 1] = -cfg[C_W_HEAD] * e_psi * e_psi  # typed alike compiled and interpreted
-            rw[N_INFO + 2] = -cfg[C_W_SPEED] * e_v * e_v
-            rw[N_INFO + 3] = -cfg[C_W_EFFORT] * (a0 * a0 + a1 * a1)
-            rw[N_INFO + 4] = -cfg[C_W_RATE] * (da0 * da0 + da1 * da1)
-            rw[N_INFO + 5] = cfg[C_W_ALIVE]
+            rw[r0 + W_HEAD] = -cfg[w0 + W_HEAD] * e_psi * e_psi  # typed alike compiled and interpreted
+            rw[r0 + W_SPEED] = -cfg[w0 + W_SPEED] * e_v * e_v
+            rw[r0 + W_EFFORT] = -cfg[w0 + W_EFFORT] * (a0 * a0 + a1 * a1)
+            rw[r0 + W_RATE] = -cfg[w0 + W_RATE] * (da0 * da0 + da1 * da1)
+            rw[r0 + W_ALIVE] = cfg[w0 + W_ALIVE]
         else:
-            for j in range(N_INFO, N_INFO + N_REWARD):
+            for j in range(r0, r0 + N_REWARD):
                 rw[j] = 0.0
         total = 0.0
-        for j in range(N_INFO, N_INFO + N_REWARD):
+        for j in range(r0, r0 + N_REWARD):
             total += rw[j]
-        rw[N_INFO + N_REWARD] = total
-        flags[i, 0] = (not finite) or abs(e_lat) > cfg[C_CORRIDOR]
+        rw[OUT_REWARD] = total
+        flags[i, 0] = (not finite) or abs(e_lat) > meta[i, M_CORRIDOR]
         flags[i, 1] = s[S_K] >= cfg[C_HSTEPS]
     return -1
 
 
-def _observe_impl(state, ref, cfg, rows, obs, out):  # type: ignore[no-untyped-def]
-    """Fill obs and the info part of out for the vehicles listed in ``rows`` (after a reset)."""
-    for k in prange(rows.shape[0]):
+def _init_impl(state, params, bank, meta, cfg, rows, lateral, heading, speed, obs, out):  # type: ignore[no-untyped-def]
+    """Put vehicles ``rows`` at the start of their references, offset by ``lateral`` [m] and
+    ``heading`` [rad], at ``speed`` [m/s] (>= 0), the drive motor in the steady state that holds
+    it; then observe them. Clears the reward part of their output rows and their steps."""
+    mode = int(cfg[C_MODE])
+    for k in range(rows.shape[0]):
         i = rows[k]
-        observe_one(i, state[i], ref, cfg, obs, out)
+        s = state[i]
+        p = params[i]
+        mi = meta[i]
+        off = int(mi[M_OFF])
+        psi0 = bank[off, R_PSI]
+        v = max(speed[k], 0.0)
+        for j in range(N_STATE):
+            s[j] = 0.0
+        s[S_X] = bank[off, R_X] - lateral[k] * math.sin(psi0)
+        s[S_Y] = bank[off, R_Y] + lateral[k] * math.cos(psi0)
+        s[S_PSI] = mi[M_PSI0] + heading[k]
+        s[S_VX] = v
+        w, i_d, u_d, a1 = steady_drive(p, mode, v)
+        s[S_DW] = w
+        s[S_DI] = i_d
+        s[S_UD] = u_d
+        s[S_A1] = a1  # the previous action is the steady one, so the first control-rate term is fair
+        observe_one(i, s, bank, meta, cfg, obs, out)
+        for j in range(OUT_REWARD0, N_OUT):
+            out[i, j] = 0.0
 
 
 def _renamed(f, name):  # type: ignore[no-untyped-def]
@@ -530,9 +543,9 @@ def _renamed(f, name):  # type: ignore[no-untyped-def]
 
 step_serial = njit(cache=True, nogil=True)(_step_impl)
 step_parallel = njit(cache=True, nogil=True, parallel=True)(_renamed(_step_impl, "_step_impl_parallel"))
-observe_rows = njit(cache=True, nogil=True)(_observe_impl)
+init_rows = njit(cache=True, nogil=True)(_init_impl)
 
 __all__ = [
-    "body_derivatives", "drive_current_voltage", "observe_rows", "project", "steer_servo_voltage",
+    "body_derivatives", "init_rows", "project",
     "step_parallel", "step_serial", "wrap_angle",
 ]

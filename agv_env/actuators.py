@@ -1,5 +1,7 @@
 """The actuator chain, once: DC motors with a current-limiting driver, the steering servo and the
-drive current loop, and the map between normalized actions and physical inputs.
+drive current loop, and the map between normalized actions and physical inputs (forward:
+:func:`action_to_inputs`; inverse: :func:`demands_to_action`; the steady drive state behind the
+initial state: :func:`steady_drive`).
 
 The env kernel, the core's initial state and the scripted controllers all call these functions
 (compiled by numba; with ``NUMBA_DISABLE_JIT=1`` they run as plain Python).
@@ -19,15 +21,25 @@ import math
 
 from numba import njit
 
+from agv_env import layout as L
+from agv_env.params import GRAVITY
+
 _jit = njit(cache=True, nogil=True)
 
 _LIMIT_TOL = 1e-12  # relative: a current this close to the limit counts as at the limit
 _MAX_PHASES = 64  # phase switches handled within one physics step (a handful in practice)
 
+V_ROLL = 0.1  # speed scale that smooths the sign of rolling resistance near standstill [m/s]
+
 __all__ = [
+    "action_to_inputs",
+    "demands_to_action",
     "drive_current_voltage",
+    "force_limit",
     "motor_peak_inside",
     "motor_step",
+    "resistance_force",
+    "steady_drive",
     "steer_servo_voltage",
 ]
 
@@ -265,3 +277,71 @@ def drive_current_voltage(resistance, kb, gear, wheel_radius, vmax, torque_cmd, 
     """
     u = resistance * torque_cmd / kb + kb * speed * gear / wheel_radius
     return min(max(u, -vmax), vmax)
+
+
+# ---------------------------------------------------------------------------------------------
+# Loads and the map between normalized actions and physical inputs (p: a row of the params
+# array, agv_env.layout P_* columns)
+# ---------------------------------------------------------------------------------------------
+@_jit
+def resistance_force(mass, rolling, k_aero, vx):  # type: ignore[no-untyped-def]
+    """Rolling resistance plus aerodynamic drag opposing speed vx [N] (math.tanh, not np.tanh:
+    the same libm call compiled and interpreted, so the two agree to the last bit)."""
+    return rolling * mass * GRAVITY * math.tanh(vx / V_ROLL) + k_aero * vx * abs(vx)
+
+
+@_jit
+def action_to_inputs(mode, p, a0, a1, delta, delta_rate, vx):  # type: ignore[no-untyped-def]
+    """Normalized action (a0, a1) in [-1, 1] -> the physical inputs the plant receives: motor
+    voltages [V] (``voltage``; ``setpoint`` through the servo and current loops), or road-wheel
+    angle [rad] and acceleration [m/s^2] (``ideal``)."""
+    if mode == L.MODE_IDEAL:
+        return a0 * p[L.P_DMAX], a1 * p[L.P_AMAX]
+    if mode == L.MODE_SETPOINT:
+        us = steer_servo_voltage(p[L.P_KP], p[L.P_KD], p[L.P_SV], a0 * p[L.P_DMAX], delta, delta_rate)
+        ud = drive_current_voltage(p[L.P_DR], p[L.P_DKB], p[L.P_DN], p[L.P_RW], p[L.P_DV],
+                                   a1 * p[L.P_DKB] * p[L.P_DI], vx)
+        return us, ud
+    return a0 * p[L.P_SV], a1 * p[L.P_DV]
+
+
+@_jit
+def force_limit(p, mode):  # type: ignore[no-untyped-def]
+    """Largest drive force the actuator chain of ``mode`` can give [N]."""
+    if mode == L.MODE_IDEAL:
+        return p[L.P_M] * p[L.P_AMAX]
+    return p[L.P_DKB] * p[L.P_DI] * p[L.P_DN] / p[L.P_RW]
+
+
+@_jit
+def demands_to_action(mode, p, delta_cmd, force_cmd, delta, delta_rate, vx, out):  # type: ignore[no-untyped-def]
+    """The inverse map: the normalized action that asks for road-wheel angle ``delta_cmd`` [rad]
+    and drive force ``force_cmd`` [N], written into ``out`` (in ``voltage`` mode through the same
+    servo and current loops as ``setpoint`` mode)."""
+    dmax = p[L.P_DMAX]
+    if mode == L.MODE_IDEAL:
+        out[0] = delta_cmd / dmax
+        out[1] = force_cmd / (p[L.P_M] * p[L.P_AMAX])
+        return
+    torque = force_cmd * p[L.P_RW] / p[L.P_DN]  # drive rotor torque [N m]
+    if mode == L.MODE_SETPOINT:
+        out[0] = delta_cmd / dmax
+        out[1] = torque / (p[L.P_DKB] * p[L.P_DI])
+        return
+    us = steer_servo_voltage(p[L.P_KP], p[L.P_KD], p[L.P_SV], delta_cmd, delta, delta_rate)
+    ud = drive_current_voltage(p[L.P_DR], p[L.P_DKB], p[L.P_DN], p[L.P_RW], p[L.P_DV], torque, vx)
+    out[0] = us / p[L.P_SV]
+    out[1] = ud / p[L.P_DV]
+
+
+@_jit
+def steady_drive(p, mode, vx):  # type: ignore[no-untyped-def]
+    """Drive motor steady state that holds speed ``vx``: rotor speed [rad/s], current [A], the
+    voltage [V] and the normalized drive action of ``mode`` that keep it (0 in ``ideal``)."""
+    w = vx * p[L.P_DN] / p[L.P_RW]
+    load = resistance_force(p[L.P_M], p[L.P_CRR], p[L.P_KAERO], vx) * p[L.P_RW] / p[L.P_DN]
+    i = (load + p[L.P_DB] * w) / p[L.P_DKB]
+    if mode == L.MODE_IDEAL:
+        return w, i, 0.0, 0.0
+    u = p[L.P_DR] * i + p[L.P_DKB] * w
+    return w, i, u, (u / p[L.P_DV] if mode == L.MODE_VOLTAGE else i / p[L.P_DI])

@@ -1,7 +1,11 @@
-"""The batch core: N vehicles on one reference, stepped by one compiled kernel.
+"""The batch core: N vehicles, each on its own reference, stepped by one compiled kernel.
 
 The single env is this core with N = 1, the Gymnasium vector env and the SB3 VecEnv adapter are
 the same core with N > 1; none of them loops over sub-envs in Python when stepping.
+
+References live in one bank (a float64 array of table rows): the fixed scenarios' tables, built
+once at construction, then one slot per vehicle for procedural roads, redrawn at its resets. A
+per-vehicle meta row (:mod:`agv_env.layout` ``M_*``) says which rows are its table.
 """
 
 from __future__ import annotations
@@ -14,10 +18,16 @@ from typing import Any
 import numpy as np
 
 from agv_env import _kernels as K
-from agv_env import _layout as L
+from agv_env import layout as L
 from agv_env.dynamics import lateral_stiffness_bound, pack_params
 from agv_env.params import VehicleParams, resolve_params
 from agv_env.references import SCENARIOS, Reference, build_reference, scenario_options
+from agv_env.roads import DT_ROAD, N_DRAWS, build_road, road_arguments, road_options
+
+ROAD = "random_road"
+#: every scenario name: the fixed ones of agv_env.references and the procedural roads
+SCENARIO_NAMES: tuple[str, ...] = (*SCENARIOS, ROAD)
+ROAD_CORRIDOR = 4.0  # default max_lateral_error of random roads [m]
 
 ACTION_MODES = {"voltage": L.MODE_VOLTAGE, "setpoint": L.MODE_SETPOINT, "ideal": L.MODE_IDEAL}
 TYRE_MODELS = {"atan": L.TYRE_ATAN, "linear": L.TYRE_LINEAR, "saturated": L.TYRE_SATURATED}
@@ -36,13 +46,15 @@ RESET_OPTION_KEYS = ("lateral_offset", "heading_offset", "speed")
 def default_config() -> dict[str, Any]:
     """Every configuration key, with its unit. Keyword arguments of the envs override these."""
     return {
-        "scenario": "sine_heading",  # a name from agv_env.references.SCENARIOS
+        "scenario": "sine_heading",  # a name of SCENARIO_NAMES, or a list of them (each reset draws one)
+        "scenario_weights": None,  # None (uniform) | one weight >= 0 per listed scenario
         "action_mode": "voltage",  # voltage | setpoint | ideal
         "tyre_model": "atan",  # atan | linear | saturated
         "params": "thesis",  # preset name or VehicleParams
         "control_frequency": 100.0,  # policy rate [Hz]
         "physics_frequency": 200.0,  # simulation rate [Hz], rounded up to a multiple of the above
         "horizon": 20.0,  # episode length before truncation [s]
+        "max_episode_steps": None,  # None | steps: episodes end at the earlier of this and horizon
         "max_lateral_error": None,  # corridor half-width: terminate beyond it [m]; None: the scenario's (4 m,
         #                             25 m for the heading step)
         "randomize": None,  # None | True | {VehicleParams field: (low, high) absolute}
@@ -57,7 +69,7 @@ def default_config() -> dict[str, Any]:
             "rate": 0.1,  # * -|action - previous action|^2
             "alive": 1.0,  # * 1 per step not terminated
         },
-        "scenario_options": {},  # options of the scenario (also accepted as plain keywords)
+        "scenario_options": {},  # options of the scenario (also plain keywords); for a list {name: {options}}
     }
 
 
@@ -68,25 +80,44 @@ def make_config(kwargs: Mapping[str, Any]) -> dict[str, Any]:
     naming the valid choices.
     """
     cfg = default_config()
-    scen_opts: dict[str, Any] = {}
-    scenario = kwargs.get("scenario", cfg["scenario"])
     if "config" in kwargs:
         raise ValueError("pass configuration keys as keyword arguments, not config=")
-    if not isinstance(scenario, str) or scenario not in SCENARIOS:
-        raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {', '.join(SCENARIOS)}")
-    valid_opts = scenario_options(scenario)
+    scenario = kwargs.get("scenario", cfg["scenario"])
+    names = _scenario_names(scenario)
+    single = isinstance(scenario, str)
+    valid_opts = _options_of(names[0]) if single else ()
+    scen_opts: dict[str, Any] = {}
     for key, value in kwargs.items():
         if key == "scenario_options":
+            if not isinstance(value, Mapping):
+                raise ValueError(f"scenario_options must be a dict, got {type(value).__name__}")
             scen_opts.update(dict(value))
         elif key in cfg:
             cfg[key] = value
         elif key in valid_opts:
             scen_opts[key] = value
         else:
-            raise ValueError(
-                f"unknown keyword {key!r}; valid keywords: {', '.join(k for k in cfg if k != 'scenario_options')}"
-                f"; options of scenario {scenario!r}: {', '.join(valid_opts) or '(none)'}")
+            hint = (f"; options of scenario {scenario!r}: {', '.join(valid_opts) or '(none)'}" if single else
+                    "; with a scenario list give options per name: scenario_options={name: {option: value}}")
+            raise ValueError(f"unknown keyword {key!r}; valid keywords: "
+                             f"{', '.join(k for k in cfg if k != 'scenario_options')}{hint}")
+    if single:
+        by_name = {names[0]: scen_opts}
+    else:
+        unknown = sorted(set(scen_opts) - set(names))
+        if unknown:
+            raise ValueError(f"scenario_options for a list is {{name: {{options}}}}; {', '.join(map(repr, unknown))} "
+                             f"is not a listed scenario ({', '.join(names)})")
+        by_name = {}
+        for name in names:
+            opts = scen_opts.get(name, {})
+            if not isinstance(opts, Mapping):
+                raise ValueError(f"scenario_options[{name!r}] must be a dict of options, got {opts!r}")
+            by_name[name] = dict(opts)
     cfg["scenario_options"] = scen_opts
+    cfg["scenarios"] = names
+    cfg["options_by_scenario"] = by_name
+    cfg["scenario_weights"] = _weights(cfg["scenario_weights"], names)
     _choice("action_mode", cfg["action_mode"], ACTION_MODES)
     _choice("tyre_model", cfg["tyre_model"], TYRE_MODELS)
     cfg["params"] = resolve_params(cfg["params"])
@@ -97,6 +128,9 @@ def make_config(kwargs: Mapping[str, Any]) -> dict[str, Any]:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
             raise ValueError(f"{key} must be a finite number > 0, got {value!r}")
         cfg[key] = float(value)
+    steps = cfg["max_episode_steps"]
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1):
+        raise ValueError(f"max_episode_steps must be None or an integer >= 1, got {steps!r}")
     weights = dict(default_config()["reward_weights"])
     for key, value in dict(cfg["reward_weights"]).items():
         if key not in weights:
@@ -119,6 +153,40 @@ def make_config(kwargs: Mapping[str, Any]) -> dict[str, Any]:
     cfg["randomize"] = _randomize_ranges(cfg["randomize"], cfg["params"])
     cfg["obs_noise"] = _obs_noise(cfg["obs_noise"])
     return cfg
+
+
+def _scenario_names(scenario: Any) -> tuple[str, ...]:
+    names = [scenario] if isinstance(scenario, str) else scenario
+    if not isinstance(names, (list, tuple)) or not names:
+        raise ValueError(f"scenario must be a name or a non-empty list of names; valid scenarios: "
+                         f"{', '.join(SCENARIO_NAMES)}; got {scenario!r}")
+    for name in names:
+        if not isinstance(name, str) or name not in SCENARIO_NAMES:
+            raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIO_NAMES)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"scenario list has duplicates: {list(names)} (use scenario_weights to weight them)")
+    return tuple(names)
+
+
+def _options_of(name: str) -> tuple[str, ...]:
+    if name == ROAD:
+        return tuple(road_options({}).__dataclass_fields__)
+    return scenario_options(name)
+
+
+def _weights(spec: Any, names: tuple[str, ...]) -> np.ndarray:
+    """Probabilities of the scenarios (uniform by default)."""
+    if spec is None:
+        w = np.ones(len(names))
+    else:
+        try:
+            w = np.array([float(v) for v in spec])
+        except (TypeError, ValueError):
+            raise ValueError(f"scenario_weights must be numbers, one per scenario, got {spec!r}") from None
+        if w.shape != (len(names),) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
+            raise ValueError(f"scenario_weights must be {len(names)} finite weights >= 0 with a positive sum "
+                             f"(one per scenario of {list(names)}), got {spec!r}")
+    return w / w.sum()
 
 
 def _choice(key: str, value: Any, valid: Mapping[str, int]) -> None:
@@ -200,7 +268,7 @@ def observation_bounds(cfg: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
 
 
 class TrackingCore:
-    """State, parameters and buffers of ``num_envs`` vehicles tracking one reference.
+    """State, parameters, references and buffers of ``num_envs`` vehicles.
 
     :param num_envs: number of vehicles N
     :param cfg: a configuration from :func:`make_config`
@@ -221,27 +289,58 @@ class TrackingCore:
         self.dt = dt_ctrl
         self.dt_sim = dt_ctrl / nsub
         horizon_steps = max(1, round(cfg["horizon"] * cfg["control_frequency"]))
+        if cfg["max_episode_steps"] is not None:
+            horizon_steps = min(horizon_steps, int(cfg["max_episode_steps"]))
         self.horizon_steps = horizon_steps
-        duration = 1.5 * cfg["horizon"] + max(cfg["preview_times"]) + 2.0
-        self.reference: Reference = build_reference(cfg["scenario"], duration, **cfg["scenario_options"])
-        if cfg["max_lateral_error"] is None:
-            cfg["max_lateral_error"] = self.reference.corridor
+        self.duration = duration = 1.5 * cfg["horizon"] + max(cfg["preview_times"]) + 2.0
+        # the reference bank: fixed tables first, then a road slot per vehicle
+        self.scenarios: tuple[str, ...] = cfg["scenarios"]
+        self._cum_weights = np.cumsum(cfg["scenario_weights"])
+        self._cum_weights[-1] = 1.0
+        user_corridor = cfg["max_lateral_error"]
+        tables, entries, corridors = [], [], []
+        offset = 0
+        self._road_args: np.ndarray | None = None
+        self.references: dict[str, Reference] = {}
+        for k, name in enumerate(self.scenarios):
+            opts = cfg["options_by_scenario"][name]
+            if name == ROAD:
+                self._road_args = road_arguments(road_options(opts), self.params)
+                corridors.append(ROAD_CORRIDOR)
+                entries.append(None)
+                continue
+            ref = build_reference(name, duration, **opts)
+            self.references[name] = ref
+            corridor = ref.corridor if user_corridor is None else user_corridor
+            corridors.append(ref.corridor)
+            timing = L.TIMING_TIME if ref.timing == "time" else L.TIMING_PATH
+            entries.append(np.array([offset, len(ref.table), ref.dt, timing, corridor, k, ref.initial_heading]))
+            tables.append(ref.table)
+            offset += len(ref.table)
+        self.road_rows = math.ceil(duration / DT_ROAD) + 1
+        self._road_base = offset
+        if self._road_args is not None:
+            tables.append(np.zeros((n * self.road_rows, L.N_REF)))
+        self.bank = np.concatenate(tables, axis=0) if len(tables) > 1 else tables[0]
+        self._entries = entries
+        self._road_corridor = ROAD_CORRIDOR if user_corridor is None else user_corridor
+        if user_corridor is None:  # the widest corridor bounds the observation
+            cfg["max_lateral_error"] = max(corridors)
+        self.meta = np.zeros((n, L.N_META))
+        first = self._entry(0, 0)
+        self.meta[:] = first
         c = np.zeros(L.N_CONFIG)
         c[L.C_MODE] = ACTION_MODES[cfg["action_mode"]]
         c[L.C_TYRE] = TYRE_MODELS[cfg["tyre_model"]]
         c[L.C_NSUB] = nsub
         c[L.C_DTSIM] = self.dt_sim
         c[L.C_DTCTRL] = dt_ctrl
-        c[L.C_TIMING] = L.TIMING_TIME if self.reference.timing == "time" else L.TIMING_PATH
-        c[L.C_DTREF] = self.reference.dt
-        c[L.C_CORRIDOR] = cfg["max_lateral_error"]
         c[L.C_HSTEPS] = horizon_steps
         c[L.C_WINDOW] = 200
-        w = cfg["reward_weights"]
-        c[L.C_W_LAT], c[L.C_W_HEAD], c[L.C_W_SPEED] = w["lateral"], w["heading"], w["speed"]
-        c[L.C_W_EFFORT], c[L.C_W_RATE], c[L.C_W_ALIVE] = w["effort"], w["rate"], w["alive"]
+        for k, name in enumerate(L.REWARD_TERMS):
+            c[L.C_W0 + k] = cfg["reward_weights"][name]
         self.obs_low, self.obs_high = observation_bounds(cfg)
-        c[L.C_PREVIEW:L.C_PREVIEW + L.N_PREVIEW] = np.array(cfg["preview_times"]) / self.reference.dt
+        c[L.C_PREVIEW:L.C_PREVIEW + L.N_PREVIEW] = cfg["preview_times"]
         c[L.C_LO:L.C_LO + L.N_OBS] = self.obs_low
         c[L.C_HI:L.C_HI + L.N_OBS] = self.obs_high
         self._c = c
@@ -250,13 +349,21 @@ class TrackingCore:
         self.env_params: list[VehicleParams] = [self.params] * n
         self.S = np.zeros((n, L.N_STATE))
         self.obs = np.zeros((n, L.N_OBS), dtype=np.float32)
-        self.out = np.zeros((n, L.N_INFO + L.N_REWARD + 1))  # info fields, reward terms, reward
+        self.out = np.zeros((n, L.N_OUT))  # info fields, reward terms, reward
         self.info = self.out[:, :L.N_INFO]
-        self.rew = self.out[:, L.N_INFO:L.N_INFO + L.N_REWARD]
-        self.reward = self.out[:, L.N_INFO + L.N_REWARD]
+        self.rew = self.out[:, L.OUT_REWARD0:L.OUT_REWARD]
+        self.reward = self.out[:, L.OUT_REWARD]
         self.flags = np.zeros((n, 2), dtype=np.bool_)
         self._no_skip = np.zeros(n, dtype=np.bool_)
         self._kernel = K.step_serial if n == 1 else K.step_parallel
+
+    def _entry(self, k: int, row: int) -> np.ndarray:
+        """Meta row of scenario k for vehicle ``row`` (its road slot for procedural roads)."""
+        e = self._entries[k]
+        if e is not None:
+            return e
+        return np.array([self._road_base + row * self.road_rows, self.road_rows, DT_ROAD, L.TIMING_PATH,
+                         self._road_corridor, k, 0.0])
 
     def _extreme_params(self) -> list[VehicleParams]:
         ranges = self.cfg["randomize"]
@@ -268,56 +375,68 @@ class TrackingCore:
             out.append(dataclasses.replace(self.params, **values))
         return out
 
+    def table(self, row: int) -> np.ndarray:
+        """The reference table vehicle ``row`` tracks now, (K, N_REF) (a view into the bank)."""
+        off, length = int(self.meta[row, L.M_OFF]), int(self.meta[row, L.M_LEN])
+        return self.bank[off:off + length]
+
+    @property
+    def reference(self) -> Reference:
+        """The :class:`agv_env.references.Reference` vehicle 0 tracks now."""
+        m = self.meta[0]
+        timing = "time" if m[L.M_TIMING] == L.TIMING_TIME else "path"
+        return Reference(self.scenario_of(0), self.table(0), float(m[L.M_DT]), timing, float(m[L.M_PSI0]),
+                         float(m[L.M_CORRIDOR]))
+
+    def scenario_of(self, row: int) -> str:
+        """The scenario vehicle ``row`` tracks now."""
+        return self.scenarios[int(self.meta[row, L.M_SCEN])]
+
     # -- reset ----------------------------------------------------------------------------------
     def reset_rows(self, rows: Sequence[int] | np.ndarray, rngs: Sequence[np.random.Generator],
                    options: Mapping[str, Any] | None = None) -> None:
-        """Reset vehicles ``rows``, drawing from ``rngs[k]`` for row ``rows[k]``, then observe them."""
+        """Reset vehicles ``rows``, drawing from ``rngs[k]`` for row ``rows[k]``, then observe them.
+
+        Per vehicle and in this order: its scenario (from a jumped copy of its generator, so the
+        choice consumes nothing: a vehicle of a list then draws exactly what an env of the chosen
+        scenario alone draws), its road (``random_road``), its parameters (``randomize``), its
+        initial-state noise.
+        """
         rows = np.asarray(rows, dtype=np.int64)
         opts = _reset_options(options)
         ranges = self.cfg["randomize"]
+        multi = len(self.scenarios) > 1
         new_params: list[VehicleParams] = []
-        unit = []
+        unit = np.empty((len(rows), 3))
         for k, rng in enumerate(rngs):  # each vehicle draws from its own generator only
+            row = int(rows[k])
+            if multi:
+                pick = np.random.Generator(rng.bit_generator.jumped()).random()
+                scen = int(np.searchsorted(self._cum_weights, pick, side="right"))
+                self.meta[row] = self._entry(min(scen, len(self.scenarios) - 1), row)
+            if self._entries[int(self.meta[row, L.M_SCEN])] is None:  # a new road in its slot
+                build_road(rng.random(N_DRAWS), self._road_args, self.duration, self.table(row))
             if ranges:
                 draws: dict[str, Any] = {key: float(rng.uniform(lo, hi)) for key, (lo, hi) in ranges.items()}
                 p = dataclasses.replace(self.params, **draws)
                 new_params.append(p)
-                self.env_params[int(rows[k])] = p
-            unit.append(rng.random(3))
+                self.env_params[row] = p
+            unit[k] = rng.random(3)
+        if ranges:
+            self.P[rows] = pack_params(new_params, self.dt_sim)
         # 2 r - 1 is what rng.uniform(-1, 1) computes, bit for bit, at half the cost per call
-        u = 2.0 * np.array(unit).reshape(len(rows), 3) - 1.0
-        self.P[rows] = pack_params(new_params, self.dt_sim) if ranges else self._base_row
+        u = 2.0 * unit - 1.0
         noise = self.cfg["initial_noise"]
-        lat = opts.get("lateral_offset", noise["lateral"] * u[:, 0])
-        head = opts.get("heading_offset", noise["heading"] * u[:, 1])
-        speed = opts.get("speed", self.reference.initial_speed + noise["speed"] * u[:, 2])
-        self._initial_states(rows, lat, head, np.maximum(speed, 0.0))
-        K.observe_rows(self.S, self.reference.table, self._c, rows, self.obs, self.out)
-        self.out[rows, L.N_INFO:] = 0.0
+        nrow = len(rows)
+        lat = np.full(nrow, opts["lateral_offset"]) if "lateral_offset" in opts else noise["lateral"] * u[:, 0]
+        head = np.full(nrow, opts["heading_offset"]) if "heading_offset" in opts else noise["heading"] * u[:, 1]
+        if "speed" in opts:
+            speed = np.full(nrow, opts["speed"])
+        else:
+            off = self.meta[rows, L.M_OFF].astype(np.int64)
+            speed = self.bank[off, L.R_V] + noise["speed"] * u[:, 2]
+        K.init_rows(self.S, self.P, self.bank, self.meta, self._c, rows, lat, head, speed, self.obs, self.out)
         self.flags[rows] = False
-
-    def _initial_states(self, rows: np.ndarray, lateral: Any, heading: Any, speed: Any) -> None:
-        """On the reference start, offset by ``lateral`` [m] and ``heading`` [rad], at ``speed``
-        [m/s], with the drive motor in the steady state that holds that speed."""
-        ref = self.reference.table
-        psi0 = ref[0, L.R_PSI]
-        p = self.P[rows]
-        s = np.zeros((len(rows), L.N_STATE))
-        s[:, L.S_X] = ref[0, L.R_X] - lateral * np.sin(psi0)
-        s[:, L.S_Y] = ref[0, L.R_Y] + lateral * np.cos(psi0)
-        s[:, L.S_PSI] = self.reference.initial_heading + heading
-        s[:, L.S_VX] = speed
-        s[:, L.S_DW] = w = speed * p[:, L.P_DN] / p[:, L.P_RW]
-        speeds = np.broadcast_to(speed, (len(rows),))
-        force = [K.resistance_force(*args) for args in zip(p[:, L.P_M], p[:, L.P_CRR], p[:, L.P_KAERO], speeds)]
-        load = np.array(force) * p[:, L.P_RW] / p[:, L.P_DN]
-        s[:, L.S_DI] = i = (load + p[:, L.P_DB] * w) / p[:, L.P_DKB]
-        mode = self.cfg["action_mode"]
-        if mode != "ideal":
-            s[:, L.S_UD] = p[:, L.P_DR] * i + p[:, L.P_DKB] * w
-            # the previous action is the steady one, so the first control-rate term is fair
-            s[:, L.S_A1] = s[:, L.S_UD] / p[:, L.P_DV] if mode == "voltage" else i / p[:, L.P_DI]
-        self.S[rows] = s
 
     # -- step -----------------------------------------------------------------------------------
     def step(self, actions: np.ndarray, skip: np.ndarray | None = None) -> None:
@@ -332,7 +451,7 @@ class TrackingCore:
                 raise ValueError(f"action must have shape {(self.num_envs, 2) if self.num_envs > 1 else (2,)}, "
                                  f"got {np.shape(actions)}")
             a = a.reshape(self.num_envs, 2)
-        bad = self._kernel(self.S, self.P, self.reference.table, self._c, a,
+        bad = self._kernel(self.S, self.P, self.bank, self.meta, self._c, a,
                            self._no_skip if skip is None else skip, self.obs, self.out, self.flags)
         if bad >= 0:
             raise ValueError(f"action {a[bad].tolist()} of env {bad} is not finite; actions must be "

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 import scipy.linalg
 
-from agv_env import _layout as L
+from agv_env import layout as L
 from agv_env.params import GRAVITY, MotorParams, VehicleParams
 
 __all__ = [

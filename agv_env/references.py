@@ -24,7 +24,7 @@ import numpy as np
 from scipy.integrate import cumulative_simpson, cumulative_trapezoid
 from scipy.interpolate import splev, splprep
 
-from agv_env import _layout as L
+from agv_env import layout as L
 
 __all__ = ["SCENARIOS", "Reference", "build_reference", "load_waypoints", "scenario_options"]
 

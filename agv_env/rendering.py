@@ -12,9 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from agv_env import _layout as L
+from agv_env import layout as L
 from agv_env.params import VehicleParams
-from agv_env.references import Reference
 
 WIDTH, HEIGHT = 640, 520  # [px]
 STRIP = 120  # error strip height [px]
@@ -25,7 +24,7 @@ STRIP_SAMPLES = 400  # history shown in the strip [steps]
 class Renderer:
     """Draws frames of one vehicle; ``mode`` is ``"rgb_array"`` or ``"human"``."""
 
-    def __init__(self, reference: Reference, params: VehicleParams, mode: str, fps: int) -> None:
+    def __init__(self, params: VehicleParams, mode: str, fps: int) -> None:
         try:
             import pygame
         except ImportError as exc:  # pragma: no cover - pygame-ce is a dependency
@@ -35,7 +34,6 @@ class Renderer:
         self.pg = pygame
         self.mode = mode
         self.fps = fps
-        self.ref = reference.table[:, [L.R_X, L.R_Y]]
         self.params = params
         pygame.font.init()
         self.font = pygame.font.Font(None, 18)
@@ -55,14 +53,15 @@ class Renderer:
         py = view_h / 2 - (xy[..., 1] - centre[1]) * scale
         return np.stack([px, py], axis=-1)
 
-    def draw(self, state: np.ndarray, trail: Sequence[tuple[float, ...]]) -> np.ndarray | None:
+    def draw(self, state: np.ndarray, trail: Sequence[tuple[float, ...]], reference: np.ndarray) -> np.ndarray | None:
+        """A frame of the vehicle in ``state`` on ``reference`` (its table, (K, N_REF))."""
         pg = self.pg
         surf = self.surface
         surf.fill((245, 245, 240))
         x, y, psi, delta = (float(state[L.S_X]), float(state[L.S_Y]), float(state[L.S_PSI]),
                             float(state[L.S_DELTA]))
         centre = (x, y)
-        pts = self._to_px(self.ref, centre)
+        pts = self._to_px(reference[:, [L.R_X, L.R_Y]], centre)
         near = np.all(np.abs(pts - [WIDTH / 2, (HEIGHT - STRIP) / 2]) < 2 * WIDTH, axis=1)
         if near.sum() > 1:
             pg.draw.lines(surf, (120, 120, 200), False, pts[near].tolist(), 2)

@@ -11,8 +11,9 @@ import math
 
 from numba import njit
 
-from agv_env import _layout as L
-from agv_env._kernels import drive_current_voltage, resistance_force, steer_servo_voltage
+from agv_env import layout as L
+from agv_env.actuators import demands_to_action as _to_action
+from agv_env.actuators import force_limit, resistance_force
 
 _jit = njit(cache=True, nogil=True)
 
@@ -25,30 +26,10 @@ V_MIN_MODEL = 1.0  # speed floor in the model terms of the equivalent control [m
 
 
 @_jit
-def force_limit(m, mode):  # type: ignore[no-untyped-def]
-    """Largest drive force the actuator chain can give [N]."""
-    if mode == L.MODE_IDEAL:
-        return m[L.P_M] * m[L.P_AMAX]
-    return m[L.P_DKB] * m[L.P_DI] * m[L.P_DN] / m[L.P_RW]
-
-
-@_jit
 def demands_to_action(mode, m, o, delta_cmd, force_cmd, out):  # type: ignore[no-untyped-def]
-    """Write the normalized action for (steering angle, drive force) demands into ``out``."""
-    dmax = m[L.P_DMAX]
-    if mode == L.MODE_IDEAL:
-        out[0] = delta_cmd / dmax
-        out[1] = force_cmd / (m[L.P_M] * m[L.P_AMAX])
-        return
-    torque = force_cmd * m[L.P_RW] / m[L.P_DN]  # drive rotor torque [N m]
-    if mode == L.MODE_SETPOINT:
-        out[0] = delta_cmd / dmax
-        out[1] = torque / (m[L.P_DKB] * m[L.P_DI])
-        return
-    us = steer_servo_voltage(m[L.P_KP], m[L.P_KD], m[L.P_SV], delta_cmd, o[O_DELTA], o[O_DRATE])
-    ud = drive_current_voltage(m[L.P_DR], m[L.P_DKB], m[L.P_DN], m[L.P_RW], m[L.P_DV], torque, o[O_V])
-    out[0] = us / m[L.P_SV]
-    out[1] = ud / m[L.P_DV]
+    """Write the normalized action for (steering angle, drive force) demands into ``out``,
+    through agv_env's actuator model (the env's own servo and current loops in voltage mode)."""
+    _to_action(mode, m, delta_cmd, force_cmd, o[O_DELTA], o[O_DRATE], o[O_V], out)
 
 
 @_jit

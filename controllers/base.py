@@ -11,8 +11,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from agv_env import _layout as L
-from agv_env.core import ACTION_MODES
+from agv_env import ACTION_MODES
+from agv_env import layout as L
 from agv_env.dynamics import pack_params
 from agv_env.params import VehicleParams, resolve_params
 

@@ -243,4 +243,5 @@ def test_close_twice_and_registration_idempotent() -> None:
     assert gym.make("agv_env:agv_env/Circle-v0").spec.id == "agv_env/Circle-v0"
     for env_id in IDS:
         spec = gym.spec(env_id)
-        assert spec.max_episode_steps == 2000 and spec.vector_entry_point is not None
+        # no registered step limit: horizon is the one source of the episode length
+        assert spec.max_episode_steps is None and spec.vector_entry_point is not None

@@ -13,7 +13,7 @@ from scipy.integrate import solve_ivp
 import agv_env
 from agv_env import OBS_INDEX as I
 from agv_env import VehicleParams
-from agv_env import _layout as L
+from agv_env import layout as L
 from agv_env.dynamics import drive_inertia, error_model, motor_state_space, motor_transfer_function, zoh
 from tests.plant_reference import limited_motor_ivp, plant_rhs
 
@@ -272,7 +272,7 @@ def test_setpoint_servo_tracks_and_current_loop_gives_torque() -> None:
 def test_setpoint_mode_equals_voltage_mode_with_the_shared_loops() -> None:
     """The servo/current loops are one implementation: computing them outside and applying the
     voltages in voltage mode reproduces setpoint mode (to the rounding of normalizing by Vmax)."""
-    from agv_env import _kernels as K
+    from agv_env import actuators as K  # the shared servo and current loops
 
     p = THESIS
     sp = straight_env(action_mode="setpoint")

@@ -10,7 +10,7 @@ import pytest
 
 import agv_env  # noqa: F401
 from agv_env import OBS_INDEX as I
-from agv_env import _layout as L
+from agv_env import layout as L
 from agv_env.references import build_reference, iso3888_2_centreline, load_waypoints
 
 

@@ -175,7 +175,8 @@ def test_serial_and_parallel_kernels_agree_bitwise() -> None:
     outs = []
     for kernel in (K.step_serial, K.step_parallel):
         core.S[:] = s0
-        kernel(core.S, core.P, core.reference.table, core._c, actions, core._no_skip, core.obs, core.out, core.flags)
+        kernel(core.S, core.P, core.bank, core.meta, core._c, actions, core._no_skip, core.obs, core.out,
+               core.flags)
         outs.append((core.S.copy(), core.obs.copy(), core.out.copy()))
     for a, b in zip(*outs):
         np.testing.assert_array_equal(a, b)

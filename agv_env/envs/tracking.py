@@ -12,7 +12,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from agv_env import _layout as L
+from agv_env import layout as L
 from agv_env.core import TrackingCore, info_dict, make_config
 from agv_env.params import VehicleParams
 
@@ -59,8 +59,14 @@ class _CoreOwner:
 
     @property
     def reference(self) -> Any:
-        """The tabulated :class:`agv_env.references.Reference` in use."""
+        """The :class:`agv_env.references.Reference` sub-env 0 tracks now (its ``table``: columns
+        of :mod:`agv_env.layout` ``R_*`` on its time grid)."""
         return self._core.reference
+
+    @property
+    def scenario(self) -> str:
+        """The scenario sub-env 0 tracks now (one of ``config["scenarios"]``)."""
+        return self._core.scenario_of(0)
 
     def _record(self) -> None:
         """Remember sub-env 0's position and errors for the trail and the error strip."""
@@ -71,8 +77,8 @@ class _CoreOwner:
         from agv_env.rendering import Renderer
 
         if self._renderer is None:
-            self._renderer = Renderer(self._core.reference, self.params, mode, self.metadata["render_fps"])
-        return self._renderer.draw(self._core.S[0], self._trail)
+            self._renderer = Renderer(self.params, mode, self.metadata["render_fps"])
+        return self._renderer.draw(self._core.S[0], self._trail, self._core.table(0))
 
     def _close_renderer(self) -> None:
         if self._renderer is not None:
@@ -153,11 +159,16 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     ``max_lateral_error`` [m], ``randomize`` (None, True, or ``{field: (low, high)}`` sampled
     from ``self.np_random`` at each reset), ``obs_noise`` (std, or ``{field: std}``),
     ``initial_noise``, ``preview_times``, ``reward_weights``, ``render_mode`` and the scenario's
-    own options (e.g. ``amplitude``, ``radius``, ``speed``, ``points``). See
-    :func:`agv_env.core.default_config` for every key with its unit. Unknown keys or values raise
-    ``ValueError`` naming the valid choices. When changing ``horizon`` or
-    ``control_frequency`` through ``gym.make``, pass ``max_episode_steps`` to match (the
-    registered limit is 2000 steps); the env truncates at ``horizon`` on its own.
+    own options (e.g. ``amplitude``, ``radius``, ``speed``, ``points``). ``scenario`` may be a
+    list of names: each reset then draws one (``scenario_weights``; options per name in
+    ``scenario_options={name: {...}}``). See :func:`agv_env.core.default_config` for every key
+    with its unit. Unknown keys or values raise ``ValueError`` naming the valid choices.
+
+    Episode length has one source: ``horizon`` [s] (``max_episode_steps`` may shorten it). The ids
+    register no step limit of their own, so ``gym.make(id, horizon=30)`` runs 30 s; a
+    ``max_episode_steps`` given to ``gym.make`` adds Gymnasium's ``TimeLimit``, given to
+    ``gym.make_vec`` or the SB3 adapter it is this keyword: either way the episode ends at the
+    earlier of the two.
 
     ## Version History
     * v0: Initial version.
@@ -250,7 +261,6 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any) -> None:
-        kwargs.pop("max_episode_steps", None)  # gym.make_vec passes the spec's limit; horizon rules
         self._own_core(num_envs, render_mode, ("rgb_array",), kwargs)
         self.num_envs = self._core.num_envs
         self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)

@@ -1,6 +1,10 @@
-"""Column layouts of the arrays the batched kernels share (state, params, reference, config).
+"""Column layouts of the arrays the batched kernels share: state, parameters, reference tables,
+per-vehicle reference meta, config, and the observation, info and reward rows.
 
-Plain integer constants, so numba folds them in at compile time.
+A public, stable naming of every column (python-control's "named signals"): code outside the
+package (the scripted controllers' compiled laws, analysis scripts) addresses the arrays through
+these names, never through literal positions. Plain integer constants, so numba folds them in at
+compile time.
 """
 
 from __future__ import annotations
@@ -38,12 +42,21 @@ N_PARAMS = P_DREAL + 1
 R_X, R_Y, R_PSI, R_PSID, R_PSIDD, R_V, R_VD, R_KAPPA = 0, 1, 2, 3, 4, 5, 6, 7
 N_REF = 8
 
+# --- per-vehicle reference meta M[i, :]: which table of the reference bank vehicle i tracks ------
+M_OFF, M_LEN = 0, 1  # first row and number of rows of its table in the bank [-]
+M_DT = 2  # the table's time step [s]
+M_TIMING = 3  # TIMING_TIME or TIMING_PATH
+M_CORRIDOR = 4  # terminate beyond this |lateral error| [m]
+M_SCEN = 5  # index of its scenario in the env's scenario list [-]
+M_PSI0 = 6  # vehicle heading at reset [rad]
+N_META = 7
+
 # --- config C[:] ----------------------------------------------------------------------------
 C_MODE, C_TYRE, C_NSUB, C_DTSIM, C_DTCTRL = 0, 1, 2, 3, 4
-C_TIMING, C_DTREF, C_CORRIDOR, C_HSTEPS, C_WINDOW = 5, 6, 7, 8, 9
-C_W_LAT, C_W_HEAD, C_W_SPEED, C_W_EFFORT, C_W_RATE, C_W_ALIVE = 10, 11, 12, 13, 14, 15
-# (after the observation layout below) curvature preview offsets [reference samples], then the
-# observation bounds low and high
+C_HSTEPS, C_WINDOW = 5, 6
+C_W0 = 7  # reward weights from here, in REWARD_TERMS order
+# (after the observation layout below) curvature preview times [s], then the observation bounds
+# low and high
 
 MODE_VOLTAGE, MODE_SETPOINT, MODE_IDEAL = 0, 1, 2
 TYRE_ATAN, TYRE_LINEAR, TYRE_SATURATED = 0, 1, 2
@@ -82,7 +95,7 @@ O_PREVIEW = OBS_INDEX["curvature_preview_0"]
 INFO_FIELDS: tuple[str, ...] = (
     "t", "x", "y", "heading", "speed", "yaw_rate", "steer_angle",
     "heading_error", "speed_error", "lateral_error",
-    "x_ref", "y_ref", "heading_ref", "speed_ref", "u_steer", "u_drive",
+    "x_ref", "y_ref", "heading_ref", "speed_ref", "u_steer", "u_drive", "scenario_id",
 )
 N_INFO = len(INFO_FIELDS)
 INFO_INDEX: dict[str, int] = {name: i for i, name in enumerate(INFO_FIELDS)}
@@ -91,12 +104,19 @@ I_YAW_RATE, I_STEER_ANGLE = INFO_INDEX["yaw_rate"], INFO_INDEX["steer_angle"]
 I_HEADING_ERROR, I_SPEED_ERROR = INFO_INDEX["heading_error"], INFO_INDEX["speed_error"]
 I_LATERAL_ERROR, I_X_REF, I_Y_REF = INFO_INDEX["lateral_error"], INFO_INDEX["x_ref"], INFO_INDEX["y_ref"]
 I_HEADING_REF, I_SPEED_REF = INFO_INDEX["heading_ref"], INFO_INDEX["speed_ref"]
-I_U_STEER, I_U_DRIVE = INFO_INDEX["u_steer"], INFO_INDEX["u_drive"]
+I_U_STEER, I_U_DRIVE, I_SCENARIO = INFO_INDEX["u_steer"], INFO_INDEX["u_drive"], INFO_INDEX["scenario_id"]
 
 REWARD_TERMS: tuple[str, ...] = ("lateral", "heading", "speed", "effort", "rate", "alive")
 N_REWARD = len(REWARD_TERMS)
+REWARD_INDEX: dict[str, int] = {name: i for i, name in enumerate(REWARD_TERMS)}
+W_LAT, W_HEAD, W_SPEED = REWARD_INDEX["lateral"], REWARD_INDEX["heading"], REWARD_INDEX["speed"]
+W_EFFORT, W_RATE, W_ALIVE = REWARD_INDEX["effort"], REWARD_INDEX["rate"], REWARD_INDEX["alive"]
+# output row out[i, :]: the info fields, then the reward terms, then the reward
+OUT_REWARD0 = N_INFO
+OUT_REWARD = N_INFO + N_REWARD
+N_OUT = OUT_REWARD + 1
 
-C_PREVIEW = 16
+C_PREVIEW = C_W0 + N_REWARD
 C_LO = C_PREVIEW + N_PREVIEW
 C_HI = C_LO + N_OBS
 N_CONFIG = C_HI + N_OBS
