@@ -298,7 +298,9 @@ class TrackingCore:
         self._cum_weights = np.cumsum(cfg["scenario_weights"])
         self._cum_weights[-1] = 1.0
         user_corridor = cfg["max_lateral_error"]
-        tables, entries, corridors = [], [], []
+        tables: list[np.ndarray] = []
+        entries: list[np.ndarray | None] = []  # meta row of each fixed scenario; None: a road slot
+        corridors: list[float] = []
         offset = 0
         self._road_args: np.ndarray | None = None
         self.references: dict[str, Reference] = {}
@@ -411,7 +413,7 @@ class TrackingCore:
         for k, rng in enumerate(rngs):  # each vehicle draws from its own generator only
             row = int(rows[k])
             if multi:
-                pick = np.random.Generator(rng.bit_generator.jumped()).random()
+                pick = np.random.Generator(rng.bit_generator.jumped()).random()  # type: ignore[attr-defined]
                 scen = int(np.searchsorted(self._cum_weights, pick, side="right"))
                 self.meta[row] = self._entry(min(scen, len(self.scenarios) - 1), row)
             if self._entries[int(self.meta[row, L.M_SCEN])] is None:  # a new road in its slot
