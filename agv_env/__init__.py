@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from agv_env.core import ACTION_MODES, TYRE_MODELS, default_config
+from agv_env.core import ACTION_MODES, SCENARIO_NAMES, TYRE_MODELS, default_config
 from agv_env.dynamics import error_model
 from agv_env.layout import INFO_FIELDS, OBS_FIELDS, OBS_INDEX, REWARD_TERMS
 from agv_env.params import MotorParams, VehicleParams
@@ -49,6 +49,7 @@ __all__ = [
     "OBS_INDEX",
     "REWARD_TERMS",
     "SCENARIOS",
+    "SCENARIO_NAMES",
     "TYRE_MODELS",
     "MotorParams",
     "VehicleParams",

@@ -329,8 +329,9 @@ class TrackingCore:
         if user_corridor is None:  # the widest corridor bounds the observation
             cfg["max_lateral_error"] = max(corridors)
         self.meta = np.zeros((n, L.N_META))
-        first = self._entry(0, 0)
-        self.meta[:] = first
+        self.meta[:] = self._entry(0, 0)
+        if entries[0] is None:  # each vehicle its own road slot
+            self.meta[:, L.M_OFF] = self._road_base + np.arange(n) * self.road_rows
         c = np.zeros(L.N_CONFIG)
         c[L.C_MODE] = ACTION_MODES[cfg["action_mode"]]
         c[L.C_TYRE] = TYRE_MODELS[cfg["tyre_model"]]
