@@ -504,10 +504,15 @@ def _step_impl(state, params, bank, meta, cfg, action, skip, obs, out, flags):  
     return -1
 
 
-def _init_impl(state, params, bank, meta, cfg, rows, lateral, heading, speed, obs, out):  # type: ignore[no-untyped-def]
-    """Put vehicles ``rows`` at the start of their references, offset by ``lateral`` [m] and
-    ``heading`` [rad], at ``speed`` [m/s] (>= 0), the drive motor in the steady state that holds
-    it; then observe them. Clears the reward part of their output rows and their steps."""
+def _init_impl(state, params, bank, meta, cfg, rows, unit, noise, fixed, obs, out, flags):  # type: ignore[no-untyped-def]
+    """Put vehicles ``rows`` at the start of their references and observe them.
+
+    The offsets are lateral, heading and speed ``noise * (2 unit - 1)`` [m, rad, m/s] (``unit``:
+    (n, 3) uniform draws; 2 r - 1 is what ``rng.uniform(-1, 1)`` computes, bit for bit), or the
+    values of ``fixed`` that are not NaN (lateral offset, heading offset, absolute speed). The
+    drive motor starts in the steady state that holds the speed (clipped at 0). Clears the reward
+    part of their output rows, their steps and their flags.
+    """
     mode = int(cfg[C_MODE])
     for k in range(rows.shape[0]):
         i = rows[k]
@@ -516,12 +521,15 @@ def _init_impl(state, params, bank, meta, cfg, rows, lateral, heading, speed, ob
         mi = meta[i]
         off = int(mi[M_OFF])
         psi0 = bank[off, R_PSI]
-        v = max(speed[k], 0.0)
+        lat = noise[0] * (2.0 * unit[k, 0] - 1.0) if fixed[0] != fixed[0] else fixed[0]
+        head = noise[1] * (2.0 * unit[k, 1] - 1.0) if fixed[1] != fixed[1] else fixed[1]
+        v = bank[off, R_V] + noise[2] * (2.0 * unit[k, 2] - 1.0) if fixed[2] != fixed[2] else fixed[2]
+        v = max(v, 0.0)
         for j in range(N_STATE):
             s[j] = 0.0
-        s[S_X] = bank[off, R_X] - lateral[k] * math.sin(psi0)
-        s[S_Y] = bank[off, R_Y] + lateral[k] * math.cos(psi0)
-        s[S_PSI] = mi[M_PSI0] + heading[k]
+        s[S_X] = bank[off, R_X] - lat * math.sin(psi0)
+        s[S_Y] = bank[off, R_Y] + lat * math.cos(psi0)
+        s[S_PSI] = mi[M_PSI0] + head
         s[S_VX] = v
         w, i_d, u_d, a1 = steady_drive(p, mode, v)
         s[S_DW] = w
@@ -531,6 +539,8 @@ def _init_impl(state, params, bank, meta, cfg, rows, lateral, heading, speed, ob
         observe_one(i, s, bank, meta, cfg, obs, out)
         for j in range(OUT_REWARD0, N_OUT):
             out[i, j] = 0.0
+        flags[i, 0] = False
+        flags[i, 1] = False
 
 
 def _renamed(f, name):  # type: ignore[no-untyped-def]

@@ -359,6 +359,10 @@ class TrackingCore:
         self.flags = np.zeros((n, 2), dtype=np.bool_)
         self._no_skip = np.zeros(n, dtype=np.bool_)
         self._kernel = K.step_serial if n == 1 else K.step_parallel
+        noise = cfg["initial_noise"]
+        self._noise = np.array([noise["lateral"], noise["heading"], noise["speed"]])
+        self._no_options = np.full(3, np.nan)
+        self._plain = len(self.scenarios) == 1 and entries[0] is not None and not cfg["randomize"]
 
     def _entry(self, k: int, row: int) -> np.ndarray:
         """Meta row of scenario k for vehicle ``row`` (its road slot for procedural roads)."""
@@ -406,40 +410,33 @@ class TrackingCore:
         initial-state noise.
         """
         rows = np.asarray(rows, dtype=np.int64)
-        opts = _reset_options(options)
+        fixed = self._no_options if options is None else _reset_options(options)
         ranges = self.cfg["randomize"]
-        multi = len(self.scenarios) > 1
-        new_params: list[VehicleParams] = []
         unit = np.empty((len(rows), 3))
-        for k, rng in enumerate(rngs):  # each vehicle draws from its own generator only
-            row = int(rows[k])
-            if multi:
-                pick = np.random.Generator(rng.bit_generator.jumped()).random()  # type: ignore[attr-defined]
-                scen = int(np.searchsorted(self._cum_weights, pick, side="right"))
-                self.meta[row] = self._entry(min(scen, len(self.scenarios) - 1), row)
-            if self._entries[int(self.meta[row, L.M_SCEN])] is None:  # a new road in its slot
-                build_road(rng.random(N_DRAWS), self._road_args, self.duration, self.table(row))
-            if ranges:
-                draws: dict[str, Any] = {key: float(rng.uniform(lo, hi)) for key, (lo, hi) in ranges.items()}
-                p = dataclasses.replace(self.params, **draws)
-                new_params.append(p)
-                self.env_params[row] = p
-            unit[k] = rng.random(3)
-        if ranges:
-            self.P[rows] = pack_params(new_params, self.dt_sim)
-        # 2 r - 1 is what rng.uniform(-1, 1) computes, bit for bit, at half the cost per call
-        u = 2.0 * unit - 1.0
-        noise = self.cfg["initial_noise"]
-        nrow = len(rows)
-        lat = np.full(nrow, opts["lateral_offset"]) if "lateral_offset" in opts else noise["lateral"] * u[:, 0]
-        head = np.full(nrow, opts["heading_offset"]) if "heading_offset" in opts else noise["heading"] * u[:, 1]
-        if "speed" in opts:
-            speed = np.full(nrow, opts["speed"])
+        if self._plain:  # one fixed scenario, no randomization: only the initial noise is drawn
+            for k, rng in enumerate(rngs):
+                rng.random(out=unit[k])
         else:
-            off = self.meta[rows, L.M_OFF].astype(np.int64)
-            speed = self.bank[off, L.R_V] + noise["speed"] * u[:, 2]
-        K.init_rows(self.S, self.P, self.bank, self.meta, self._c, rows, lat, head, speed, self.obs, self.out)
-        self.flags[rows] = False
+            multi = len(self.scenarios) > 1
+            new_params: list[VehicleParams] = []
+            for k, rng in enumerate(rngs):  # each vehicle draws from its own generator only
+                row = int(rows[k])
+                if multi:
+                    pick = np.random.Generator(rng.bit_generator.jumped()).random()  # type: ignore[attr-defined]
+                    scen = int(np.searchsorted(self._cum_weights, pick, side="right"))
+                    self.meta[row] = self._entry(min(scen, len(self.scenarios) - 1), row)
+                if self._entries[int(self.meta[row, L.M_SCEN])] is None:  # a new road in its slot
+                    build_road(rng.random(N_DRAWS), self._road_args, self.duration, self.table(row))
+                if ranges:
+                    draws: dict[str, Any] = {key: float(rng.uniform(lo, hi)) for key, (lo, hi) in ranges.items()}
+                    p = dataclasses.replace(self.params, **draws)
+                    new_params.append(p)
+                    self.env_params[row] = p
+                rng.random(out=unit[k])
+            if ranges:
+                self.P[rows] = pack_params(new_params, self.dt_sim)
+        K.init_rows(self.S, self.P, self.bank, self.meta, self._c, rows, unit, self._noise, fixed, self.obs,
+                    self.out, self.flags)
 
     # -- step -----------------------------------------------------------------------------------
     def step(self, actions: np.ndarray, skip: np.ndarray | None = None) -> None:
@@ -469,14 +466,13 @@ def info_dict(values: list[float]) -> dict[str, Any]:
     return info
 
 
-def _reset_options(options: Mapping[str, Any] | None) -> dict[str, float]:
-    if options is None:
-        return {}
+def _reset_options(options: Mapping[str, Any]) -> np.ndarray:
+    """Reset options -> (lateral offset, heading offset, speed), NaN where not given."""
     if not isinstance(options, Mapping):
         raise ValueError(f"reset options must be a dict, got {type(options).__name__}")
-    out = {}
+    out = np.full(3, np.nan)
     for key, value in options.items():
         if key not in RESET_OPTION_KEYS:
             raise ValueError(f"unknown reset option {key!r}; valid options: {', '.join(RESET_OPTION_KEYS)}")
-        out[key] = _finite(f"reset option {key!r}", value)
+        out[RESET_OPTION_KEYS.index(key)] = _finite(f"reset option {key!r}", value)
     return out

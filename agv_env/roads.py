@@ -31,7 +31,7 @@ from agv_env.params import VehicleParams
 __all__ = ["DT_ROAD", "N_DRAWS", "RoadOptions", "build_road", "road_options"]
 
 DT_ROAD = 0.05  # time step of the road tables [s] (coarser than the fixed scenarios' 0.01 s: one table per vehicle)
-DS_FINE = 0.25  # arc-length step of the construction [m]
+DS_FINE = 0.5  # arc-length step of the construction [m]
 MAX_SEGMENTS = 64  # hold + ramp pairs per road; more than any horizon needs at the minimum lengths
 N_DRAWS = 1 + 3 * MAX_SEGMENTS  # uniform draws per road: the speed, then 3 per segment
 

@@ -62,7 +62,7 @@ def test_scenario_weights_and_per_name_options() -> None:
         TrackingVectorEnv(2, scenario=["circle", "figure_eight"], scenario_options={"sine_heading": {}})
     with pytest.raises(ValueError, match="give options per name"):
         TrackingVectorEnv(2, scenario=["circle", "figure_eight"], radius=3.0)
-    with pytest.raises(ValueError, match="valid scenarios: .*random_road"):
+    with pytest.raises(ValueError, match=r"valid scenarios: .*random_road"):
         gym.make("agv_env/Tracking-v0", scenario=["circle", "moon"])
 
 
