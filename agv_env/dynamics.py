@@ -10,7 +10,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-import scipy.linalg
 
 from agv_env import layout as L
 from agv_env.params import GRAVITY, MotorParams, VehicleParams
@@ -19,6 +18,7 @@ __all__ = [
     "GRAVITY",
     "drive_inertia",
     "error_model",
+    "expm",
     "lateral_stiffness_bound",
     "motor_state_space",
     "motor_transfer_function",
@@ -85,8 +85,29 @@ def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     blk = np.zeros((*a.shape[:-2], n + m, n + m))
     blk[..., :n, :n] = a * dt
     blk[..., :n, n:] = b * dt
-    ex = scipy.linalg.expm(blk)
+    ex = expm(blk)
     return ex[..., :n, :n], ex[..., :n, n:]
+
+
+def expm(m: np.ndarray, terms: int = 20) -> np.ndarray:
+    """Matrix exponential of a batch of small matrices (..., k, k) by scaling and squaring:
+    e^M = (e^(M / 2^j))^(2^j) with 2^j >= 2 ||M||_1, the inner exponential by its Taylor series
+    (``terms`` terms: below 1e-25 relative at ||M|| <= 1/2). Agrees with ``scipy.linalg.expm`` to
+    rounding (tested); numpy only, so importing the package does not load scipy."""
+    m = np.asarray(m, dtype=float)
+    norm = np.abs(m).sum(axis=-2).max(axis=-1)  # 1-norm per matrix
+    j = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300) / 0.5))).astype(int)
+    scaled = m / (2.0 ** j)[..., None, None]
+    eye = np.broadcast_to(np.eye(m.shape[-1]), m.shape)
+    term = eye.copy()
+    out = eye.copy()
+    for k in range(1, terms + 1):
+        term = term @ scaled / k
+        out = out + term
+    for step in range(int(j.max(initial=0))):
+        sq = out @ out
+        out = np.where((step < j)[..., None, None], sq, out)
+    return out
 
 
 def pack_params(params: Sequence[VehicleParams], dt_sim: float) -> np.ndarray:

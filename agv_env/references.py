@@ -21,15 +21,43 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.integrate import cumulative_simpson, cumulative_trapezoid
-from scipy.interpolate import splev, splprep
 
 from agv_env import layout as L
 
 __all__ = ["SCENARIOS", "Reference", "build_reference", "load_waypoints", "scenario_options"]
 
-DT_REF = 0.01  # time step of every reference table [s]
+DT_REF = 0.01  # time step of every fixed reference table [s]
 _FINE = 10  # sub-samples per table step for integrating positions
+
+
+def cumulative_trapezoid(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``scipy.integrate.cumulative_trapezoid(y, x, initial=0)``, the same operations in the same
+    order (so bit for bit), without importing scipy at start-up."""
+    return np.concatenate([[0.0], np.cumsum(np.diff(x) * (y[1:] + y[:-1]) / 2.0)])
+
+
+def cumulative_simpson(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``scipy.integrate.cumulative_simpson(y, x=x, initial=0)`` (its unequal-interval formula,
+    eq. 8 of its reference), the same operations in the same order, without scipy."""
+    def sub(f: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        x21, x32 = dx[:-1], dx[1:]
+        x31 = x21 + x32
+        x21_x31 = x21 / x31
+        x21_x32 = x21 / x32
+        x21x21_x31x32 = x21_x31 * x21_x32
+        return x21 / 6 * ((3 - x21_x31) * f[:-2] + (3 + x21x21_x31x32 + x21_x31) * f[1:-1]
+                          + (-x21x21_x31x32) * f[2:])
+
+    dx = np.diff(x)
+    h1 = sub(y, dx)
+    h2 = np.flip(sub(np.flip(y), np.flip(dx)))
+    parts = np.empty(h1.shape[0] + 1)
+    parts[:-1:2] = h1[::2]
+    parts[1::2] = h2[::2]
+    parts[-1] = h2[-1]
+    res = np.cumsum(parts)
+    res += 0.0
+    return np.concatenate([[0.0], res])
 
 
 @dataclass(frozen=True)
@@ -65,8 +93,8 @@ def _heading_profile(name: str, duration: float, speed: float, psi: Callable[[np
     n = int(np.ceil(duration / DT_REF)) + 1
     tf = np.arange((n - 1) * _FINE + 1) * (DT_REF / _FINE)
     heading = psi(tf)
-    x = cumulative_simpson(speed * np.cos(heading), x=tf, initial=0.0)  # x_d' = v_d cos(theta_d)
-    y = cumulative_simpson(speed * np.sin(heading), x=tf, initial=0.0)
+    x = cumulative_simpson(speed * np.cos(heading), tf)  # x_d' = v_d cos(theta_d)
+    y = cumulative_simpson(speed * np.sin(heading), tf)
     t = tf[::_FINE]
     table = np.zeros((n, L.N_REF))
     table[:, L.R_X], table[:, L.R_Y] = x[::_FINE], y[::_FINE]
@@ -140,7 +168,7 @@ def _path_reference(name: str, duration: float, s: np.ndarray, x: np.ndarray, y:
 
     The path must already be at least as long as ``duration`` of travel.
     """
-    t_of_s = cumulative_trapezoid(1.0 / v, s, initial=0.0)
+    t_of_s = cumulative_trapezoid(1.0 / v, s)
     if t_of_s[-1] < duration:
         raise AssertionError("path shorter than the reference duration")  # a builder bug
     n = int(np.ceil(duration / DT_REF)) + 1
@@ -170,7 +198,7 @@ def _dense_curve(duration: float, speed: float, lap_length: float,
 def _curve_geometry(u: np.ndarray, x: np.ndarray, y: np.ndarray, dx: np.ndarray, dy: np.ndarray,
                     ddx: np.ndarray, ddy: np.ndarray) -> tuple[np.ndarray, ...]:
     speed_u = np.hypot(dx, dy)
-    s = cumulative_trapezoid(speed_u, u, initial=0.0)
+    s = cumulative_trapezoid(speed_u, u)
     psi = np.arctan2(dy, dx)
     kappa = (dx * ddy - dy * ddx) / speed_u**3
     return s, x, y, psi, kappa
@@ -327,6 +355,8 @@ def waypoints(duration: float, points: Any = None, speed: float = 10.0, smoothin
         raise ValueError(f"waypoints {bad} and {bad + 1} coincide: {pts[bad, :2].tolist()}")
     if not (np.isfinite(smoothing) and smoothing >= 0):
         raise ValueError(f"smoothing must be >= 0, got {smoothing!r}")
+    from scipy.interpolate import splev, splprep  # only waypoints need it: not at start-up
+
     chord = np.concatenate([[0.0], np.cumsum(steps)])
     tck, _ = splprep([pts[:, 0], pts[:, 1]], u=chord / chord[-1], s=float(smoothing), k=3)
     u = np.linspace(0.0, 1.0, max(2000, int(chord[-1] / 0.05)))

@@ -115,3 +115,31 @@ def test_waypoint_errors_for_arrays_and_missing_files(tmp_path: Path) -> None:
         build_reference("circle", 5.0, speed_profile="fast")
     with pytest.raises(ValueError, match="speed must be"):
         build_reference("circle", 5.0, speed=0.0)
+
+
+def test_start_up_integrators_equal_scipys_bit_for_bit() -> None:
+    """The reference builders integrate without importing scipy at start-up, with scipy's own
+    formulas in scipy's order: the tables are the ones scipy gave."""
+    from scipy.integrate import cumulative_simpson as simpson
+    from scipy.integrate import cumulative_trapezoid as trapezoid
+
+    from agv_env.references import cumulative_simpson, cumulative_trapezoid
+
+    rng = np.random.default_rng(0)
+    for n in (5, 6, 1001):
+        x = np.cumsum(rng.uniform(0.01, 1.0, n))
+        y = rng.normal(size=n)
+        np.testing.assert_array_equal(cumulative_simpson(y, x), simpson(y, x=x, initial=0.0))
+        np.testing.assert_array_equal(cumulative_trapezoid(y, x), trapezoid(y, x, initial=0.0))
+
+
+def test_expm_agrees_with_scipy() -> None:
+    import scipy.linalg
+
+    from agv_env.dynamics import expm
+
+    rng = np.random.default_rng(1)
+    m = rng.normal(size=(30, 4, 4)) * rng.uniform(0.01, 30.0, (30, 1, 1))
+    ref = scipy.linalg.expm(m)
+    scale = np.abs(ref).max(axis=(1, 2), keepdims=True)
+    assert (np.abs(expm(m) - ref) / scale).max() < 1e-12
