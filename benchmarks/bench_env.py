@@ -31,6 +31,7 @@ import agv_env  # noqa: F401  (registers the ids)
 from agv_env.files import atomic_path, write_json_atomic
 
 ENV_ID = "agv_env/SineHeading-v0"
+ROAD_ID = "agv_env/RandomRoad-v0"
 
 
 @dataclass
@@ -93,14 +94,14 @@ class _Single:
 class _Vector:
     """A vector env under random actions (autoreset inside), sized to ``seconds`` per run."""
 
-    def __init__(self, make: Callable[[], Any], seconds: float) -> None:
+    def __init__(self, make: Callable[[], Any], seconds: float, min_steps: int = 3) -> None:
         self.envs = make()
         self.envs.reset(seed=0)
         self.envs.action_space.seed(0)
         self.actions = [self.envs.action_space.sample() for _ in range(8)]
         t0 = time.perf_counter()
         self.envs.step(self.actions[0])  # warm up and size the run
-        self.steps = max(3, int(seconds / max(time.perf_counter() - t0, 1e-6)))
+        self.steps = max(min_steps, int(seconds / max(time.perf_counter() - t0, 1e-6)))
 
     def run(self) -> float:
         t0 = time.perf_counter()
@@ -133,11 +134,12 @@ def lane_keeping() -> gym.Env:
 
 
 _COLD_START = """
-import time
+import sys, time
 t0 = time.perf_counter()
 import gymnasium as gym
-import agv_env
-env = gym.make("agv_env/SineHeading-v0")
+if sys.argv[1].startswith("agv_env/"):
+    import agv_env
+env = gym.make(sys.argv[1])
 env.reset(seed=0)
 env.step(env.action_space.sample())
 print(time.perf_counter() - t0)
@@ -148,8 +150,8 @@ import json, resource, sys, tracemalloc
 import numpy as np
 import gymnasium as gym
 import agv_env
-n = int(sys.argv[1])
-warm = gym.make_vec("agv_env/SineHeading-v0", num_envs=2)  # load the compiled kernels first
+n, env_id = int(sys.argv[1]), sys.argv[2]
+warm = gym.make_vec(env_id, num_envs=2)  # load the compiled kernels first
 warm.reset(seed=0); warm.step(warm.action_space.sample()); warm.close()
 def rss_mb():
     with open("/proc/self/status") as fh:
@@ -158,7 +160,7 @@ def rss_mb():
                 return int(line.split()[1]) / 1024
 before = rss_mb()
 tracemalloc.start()
-envs = gym.make_vec("agv_env/SineHeading-v0", num_envs=n)
+envs = gym.make_vec(env_id, num_envs=n)
 envs.reset(seed=0)
 a = envs.action_space.sample()
 for _ in range(100):
@@ -170,10 +172,10 @@ print(json.dumps({"rss_before_mb": before, "rss_after_mb": rss_mb(), "tracemallo
 """
 
 
-def cold_start(repeats: int) -> dict[str, float]:
+def cold_start(repeats: int, env_id: str = ENV_ID) -> dict[str, float]:
     """Seconds from ``import`` to the first step in a fresh interpreter (JIT caches warm: one
     discarded run first), and the whole process wall time."""
-    run = [sys.executable, "-c", _COLD_START]
+    run = [sys.executable, "-c", _COLD_START, env_id]
     subprocess.run(run, check=True, capture_output=True)
     inside, wall = [], []
     for _ in range(max(3, repeats)):
@@ -184,11 +186,33 @@ def cold_start(repeats: int) -> dict[str, float]:
     return {"import_make_step_s": statistics.median(inside), "process_wall_s": statistics.median(wall)}
 
 
-def memory(num_envs: int) -> dict[str, float]:
-    res = subprocess.run([sys.executable, "-c", _MEMORY, str(num_envs)], check=True, capture_output=True, text=True)
+def memory(num_envs: int, env_id: str = ENV_ID) -> dict[str, float]:
+    res = subprocess.run([sys.executable, "-c", _MEMORY, str(num_envs), env_id], check=True, capture_output=True,
+                         text=True)
     out = json.loads(res.stdout.strip().splitlines()[-1])
     out["vector_env_mb"] = out["rss_after_mb"] - out["rss_before_mb"]
     return out
+
+
+def reset_cost(env_id: str, n: int) -> dict[str, float]:
+    """Single-env reset time over step time (pre-sampled actions, gym.make wrappers included);
+    each the best of 5 runs of ``n`` calls."""
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(n)]
+    steps, resets = [], []
+    for _ in range(5):
+        env.reset(seed=0)
+        t0 = time.perf_counter()
+        for a in actions:
+            env.step(a)
+        steps.append((time.perf_counter() - t0) / n)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            env.reset()
+        resets.append((time.perf_counter() - t0) / n)
+    return {"step_us": 1e6 * min(steps), "reset_us": 1e6 * min(resets), "ratio": min(resets) / min(steps)}
 
 
 def machine() -> dict[str, Any]:
@@ -240,8 +264,17 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     vector = interleaved({"agv": _Vector(lambda: gym.make_vec(ENV_ID, num_envs=4096), args.vector_seconds),
                           "cartpole": _Vector(lambda: cartpole_vector(4096), args.vector_seconds)}, reps)
     vec, cart = vector["agv"], vector["cartpole"]
+    # every run spans a whole episode (2000 steps), so each includes its share of resets: all 4096
+    # episodes end together, and a shorter run would leave that reset burst out of the median
+    span = 3 if args.quick else 2001
+    roads = interleaved({"road": _Vector(lambda: gym.make_vec(ROAD_ID, num_envs=4096), args.vector_seconds, span),
+                         "sine": _Vector(lambda: gym.make_vec(ENV_ID, num_envs=4096), args.vector_seconds, span)},
+                        min(reps, 3))
     cold = cold_start(reps)
+    cold_pendulum = cold_start(reps, "Pendulum-v1")
     mem = memory(4096)
+    mem_road = memory(4096, ROAD_ID)
+    resets = {env_id: reset_cost(env_id, 200 if args.quick else 2000) for env_id in (ENV_ID, ROAD_ID)}
     scaling = []
     for n in args.scaling:
         rate = interleaved({"agv": _Vector(lambda n=n: gym.make_vec(ENV_ID, num_envs=n), args.vector_seconds)},
@@ -256,13 +289,27 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
          "anchor_value": lane, "ratio": agv / lane, "target": ">= 5x", "met": agv / lane >= 5},
         {"figure": "4096-vector env-steps/s", "value": vec, "anchor": "highway-env lane-keeping-v0",
          "anchor_value": lane, "ratio": vec / lane, "target": ">= 300x", "met": vec / lane >= 300},
-        {"figure": "import + make + step, fresh process [s]", "value": cold["import_make_step_s"], "anchor": "-",
-         "anchor_value": None, "ratio": None, "target": "<= 1.5 s", "met": cold["import_make_step_s"] <= 1.5},
+        {"figure": "4096-vector RandomRoad-v0 env-steps/s (autoreset, a new road per reset)", "value": roads["road"],
+         "anchor": "4096-vector SineHeading-v0", "anchor_value": roads["sine"], "ratio": roads["road"] / roads["sine"],
+         "target": ">= 0.5x", "met": roads["road"] / roads["sine"] >= 0.5},
+        {"figure": "import + make + reset + step, fresh process [s]", "value": cold["import_make_step_s"],
+         "anchor": "Pendulum-v1, same sequence", "anchor_value": cold_pendulum["import_make_step_s"],
+         "ratio": cold["import_make_step_s"] / cold_pendulum["import_make_step_s"], "target": "<= 3x",
+         "met": cold["import_make_step_s"] <= 3 * cold_pendulum["import_make_step_s"]},
+        {"figure": "single-env reset [steps], SineHeading-v0", "value": resets[ENV_ID]["ratio"], "anchor": "-",
+         "anchor_value": None, "ratio": None, "target": "<= 2 steps", "met": resets[ENV_ID]["ratio"] <= 2},
+        {"figure": "single-env reset [steps], RandomRoad-v0 (draws and builds a road)",
+         "value": resets[ROAD_ID]["ratio"], "anchor": "-", "anchor_value": None, "ratio": None, "target": "-",
+         "met": True},
         {"figure": "memory of the 4096-env vector env [MB]", "value": mem["vector_env_mb"], "anchor": "-",
          "anchor_value": None, "ratio": None, "target": "<= 200 MB", "met": mem["vector_env_mb"] <= 200},
+        {"figure": "memory of the 4096-env RandomRoad-v0 vector env [MB]", "value": mem_road["vector_env_mb"],
+         "anchor": "-", "anchor_value": None, "ratio": None, "target": "<= 300 MB",
+         "met": mem_road["vector_env_mb"] <= 300},
     ]
     result = {"machine": machine(), "args": {k: getattr(args, k) for k in Args.__dataclass_fields__},
-              "figures": figures, "cold_start": cold, "memory": mem, "scaling": scaling}
+              "figures": figures, "cold_start": cold, "cold_start_pendulum": cold_pendulum, "memory": mem,
+              "memory_random_road": mem_road, "reset_cost": resets, "scaling": scaling}
     print(render_table(result))
     write_json_atomic(out / "bench_env.json", result)
     plot_scaling(scaling, out / "scaling.png")
