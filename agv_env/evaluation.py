@@ -7,8 +7,8 @@ a trained agent) on one vector env, one episode per seed, and score every episod
 ...     def predict(self, obs, state=None, episode_start=None, deterministic=True):
 ...         return np.zeros((len(obs), 2), dtype=np.float32), state
 >>> traces = rollout(Hold(), seeds=[0, 1], scenario="circle", action_mode="ideal", horizon=0.5)
->>> traces["lateral_error"].shape, traces["terminated"].tolist()
-((50, 2), [False, False])
+>>> traces["lateral_error"].shape, traces["terminated"].tolist()  # the reset row, then 50 steps
+((51, 2), [False, False])
 """
 
 from __future__ import annotations
@@ -38,9 +38,10 @@ def rollout(policy: Predictor, seeds: Sequence[int], **env_kwargs: Any) -> dict[
     :param policy: anything with the SB3 ``predict`` protocol, batched
     :param seeds: reset seed of each episode (sub-env i is reset with ``seeds[i]``)
     :param env_kwargs: the env's keyword arguments (scenario, params, action_mode, horizon, ...)
-    :return: the info fields of :data:`TRACE_FIELDS` as (T, N) arrays (rows after an episode ended
-        repeat its last values), ``actions`` (T, N, 2), ``length`` (N,) steps, ``terminated``
-        (N,), ``compute_s`` (T,) seconds per batched ``predict`` call, and the env's ``config``
+    :return: the info fields of :data:`TRACE_FIELDS` as (T + 1, N) arrays, row 0 at the reset
+        (rows after an episode ended repeat its last values), ``actions`` (T, N, 2), ``length``
+        (N,) steps, ``terminated`` (N,), ``compute_s`` (T,) seconds per batched ``predict`` call,
+        and the env's ``config``
     """
     from agv_env.envs import TrackingVectorEnv
 
@@ -48,7 +49,7 @@ def rollout(policy: Predictor, seeds: Sequence[int], **env_kwargs: Any) -> dict[
     env = TrackingVectorEnv(n, **env_kwargs)
     obs, info = env.reset(seed=[int(s) for s in seeds])
     steps = max(1, round(env.config["horizon"] * env.config["control_frequency"]))
-    out = {k: np.zeros((steps, n)) for k in TRACE_FIELDS}
+    out = {k: np.zeros((steps + 1, n)) for k in TRACE_FIELDS}
     actions = np.zeros((steps, n, 2))
     compute = np.zeros(steps)
     alive = np.ones(n, dtype=np.bool_)
@@ -56,6 +57,8 @@ def rollout(policy: Predictor, seeds: Sequence[int], **env_kwargs: Any) -> dict[
     terminated_any = np.zeros(n, dtype=np.bool_)
     start = np.ones(n, dtype=np.bool_)
     last = {k: np.asarray(info[k], dtype=float).copy() for k in TRACE_FIELDS}
+    for key in TRACE_FIELDS:
+        out[key][0] = last[key]
     for k in range(steps):
         t0 = time.perf_counter()
         act, _ = policy.predict(obs, episode_start=start, deterministic=True)
@@ -65,7 +68,7 @@ def rollout(policy: Predictor, seeds: Sequence[int], **env_kwargs: Any) -> dict[
         obs, _, terminated, truncated, info = env.step(act)
         for key in TRACE_FIELDS:
             last[key] = np.where(alive, info[key], last[key])
-            out[key][k] = last[key]
+            out[key][k + 1] = last[key]
         actions[k] = np.where(alive[:, None], act, actions[k - 1] if k else 0.0)
         ended = alive & (terminated | truncated)
         terminated_any |= alive & terminated
@@ -73,7 +76,7 @@ def rollout(policy: Predictor, seeds: Sequence[int], **env_kwargs: Any) -> dict[
         alive &= ~ended
         if not alive.any():
             for key in TRACE_FIELDS:
-                out[key] = out[key][:k + 1]
+                out[key] = out[key][:k + 2]
             actions, compute = actions[:k + 1], compute[:k + 1]
             break
     env.close()
@@ -91,9 +94,9 @@ def episode_table(traces: dict[str, Any]) -> list[dict[str, Any]]:
     n = traces["length"].shape[0]
     rows = []
     for i in range(n):
-        m = int(traces["length"][i])
+        m = int(traces["length"][i]) + 1  # rows: the reset, then one per step
         u = np.stack([traces["u_steer"][:m, i], traces["u_drive"][:m, i]], axis=1)
         rows.append(episode_metrics(traces["t"][:m, i], traces["heading_error"][:m, i], traces["speed_error"][:m, i],
                                     traces["lateral_error"][:m, i], u, limits, bool(traces["terminated"][i]),
-                                    traces["compute_s"][:m] / n))
+                                    traces["compute_s"][:m - 1] / n))
     return rows

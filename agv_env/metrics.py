@@ -59,6 +59,13 @@ def thesis_itae(t: np.ndarray, heading_error: np.ndarray, speed_error: np.ndarra
     return j
 
 
+def rms(t: np.ndarray, e: np.ndarray) -> float:
+    """Root mean square over time, sqrt(int e^2 dt / (t_end - t_0)): the one RMS of every metric
+    and report of the project (trapezoidal, so uneven sampling is weighted by time)."""
+    t, e = _check(t, e)
+    return float(np.sqrt(np.trapezoid(np.square(e), t) / (t[-1] - t[0])))
+
+
 def channel_metrics(t: np.ndarray, e: np.ndarray) -> dict[str, float]:
     """Error metrics of one channel.
 
@@ -71,7 +78,7 @@ def channel_metrics(t: np.ndarray, e: np.ndarray) -> dict[str, float]:
         "ise": float(np.trapezoid(e**2, t)),
         "itae": float(np.trapezoid(t * np.abs(e), t)),
         "itse": float(np.trapezoid(t * e**2, t)),
-        "rms": float(np.sqrt(np.trapezoid(e**2, t) / (t[-1] - t[0]))),
+        "rms": rms(t, e),
         "max_abs": float(np.max(np.abs(e))),
         "final_abs": float(abs(e[-1])),
     }
@@ -98,7 +105,7 @@ def episode_metrics(t: np.ndarray, heading_error: np.ndarray, speed_error: np.nd
     out: dict[str, Any] = {
         "heading": channel_metrics(t, heading_error),
         "speed": channel_metrics(t, speed_error),
-        "lateral_rms": float(np.sqrt(np.mean(lat**2))),
+        "lateral_rms": rms(t, lat),
         "lateral_max": float(np.max(np.abs(lat))),
         "effort": np.trapezoid(u**2, t, axis=0).tolist(),
         "total_variation": np.sum(np.abs(np.diff(u, axis=0)), axis=0).tolist(),

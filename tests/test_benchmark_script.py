@@ -19,7 +19,8 @@ def test_bench_env_quick_writes_json_and_png(tmp_path: Path) -> None:
     assert "| figure | value | anchor" in res.stdout
     data = json.loads((tmp_path / "bench_env.json").read_text())
     names = [f["figure"] for f in data["figures"]]
-    assert len(names) == 6 and all(f["value"] > 0 for f in data["figures"])
+    assert len(names) == 10 and all(f["value"] > 0 for f in data["figures"])
+    assert any("RandomRoad-v0" in n for n in names) and any("reset [steps]" in n for n in names)
     assert [r["num_envs"] for r in data["scaling"]] == [1, 16]
     assert (tmp_path / "scaling.png").stat().st_size > 1000
     assert not [f for f in tmp_path.iterdir() if f.name.startswith(".")]  # no temporaries left
@@ -51,3 +52,11 @@ def test_controller_report_smoke(tmp_path: Path) -> None:
     data = json.loads((tmp_path / "controllers.json").read_text())
     assert [r["controller"] for r in data["results"]] == ["stsmc", "fopid", "pid"]
     assert (tmp_path / "controllers.md").read_text().startswith("mode voltage")
+
+
+def test_render_frames_writes_pngs(tmp_path: Path) -> None:
+    subprocess.run([sys.executable, str(ROOT / "benchmarks" / "render_frames.py"), "--steps", "50", "--out",
+                    str(tmp_path)], capture_output=True, text=True, timeout=600, check=True, cwd=ROOT,
+                   env={**__import__("os").environ, "SDL_VIDEODRIVER": "dummy"})
+    assert (tmp_path / "random_road.png").stat().st_size > 1000
+    assert (tmp_path / "random_roads.png").stat().st_size > 1000
