@@ -243,8 +243,9 @@ def tune(controller: str = "stsmc", method: str = "pso", pop: int = 20, gens: in
 
     res = minimize(_Problem(), algorithm, ("n_gen", gens), seed=seed, callback=_Progress(), verbose=False)
     wall = time.perf_counter() - t0
-    best = to_gains(np.asarray(res.X, dtype=float).reshape(-1))
-    tol = 1e-3 * (upper - lower)
+    best_z = np.clip(np.asarray(res.X, dtype=float).reshape(-1), lo_s, hi_s)
+    best = to_gains(best_z)
+    near = (np.minimum(best_z - lo_s, hi_s - best_z) <= 0.01 * (hi_s - lo_s)).tolist()  # 1 % of the searched range
     return {
         "controller": controller,
         "method": method,
@@ -265,6 +266,5 @@ def tune(controller: str = "stsmc", method: str = "pso", pop: int = 20, gens: in
         "env": {**ENV_DEFAULTS, **env_kwargs},
         "bounds": {"lower": lower.tolist(), "upper": upper.tolist(),
                    "log_scale": [n for n, flag in zip(names, log.tolist()) if flag],
-                   "on_bound": [n for n, v, lo, hi, t in zip(names, best, lower, upper, tol)
-                                if v - lo <= t or hi - v <= t]},
+                   "on_bound": [n for n, flag in zip(names, near) if flag]},
     }
