@@ -24,6 +24,14 @@ O_V, O_DELTA, O_DRATE = L.O_SPEED, L.O_STEER_ANGLE, L.O_STEER_RATE
 O_PSIDD, O_AREF = L.O_REF_YAW_ACCEL, L.O_REF_ACCEL
 V_MIN_MODEL = 1.0  # speed floor in the model terms of the equivalent control [m/s]
 
+# gain columns, named once: the controllers' GAIN_NAMES are built from these lists
+STSMC_GAINS = ("C1", "C2", "K1", "K2")
+PID_GAINS = ("Kp", "Ki", "Kd")  # per channel; heading channel first, then speed
+FOPID_GAINS = ("Kp", "Ki", "Kd", "lam", "mu")  # per channel; heading channel first, then speed
+G_C1, G_C2, G_K1, G_K2 = (STSMC_GAINS.index(n) for n in STSMC_GAINS)
+G_KP, G_KI, G_KD, G_LAM, G_MU = (FOPID_GAINS.index(n) for n in FOPID_GAINS)  # PID shares Kp, Ki, Kd
+N_PID, N_FOPID = len(PID_GAINS), len(FOPID_GAINS)  # columns per channel
+
 
 @_jit
 def demands_to_action(mode, m, o, delta_cmd, force_cmd, out):  # type: ignore[no-untyped-def]
@@ -89,7 +97,7 @@ def stsmc_step(obs, gains, m, mode, dt, k_lat, implicit, mem, reset, act, dem): 
     multi = gains.shape[0] > 1
     for i in range(obs.shape[0]):
         g = gains[i] if multi else gains[0]
-        c1, c2, k1, k2 = g[0], g[1], g[2], g[3]
+        c1, c2, k1, k2 = g[G_C1], g[G_C2], g[G_K1], g[G_K2]
         mi = mem[i]
         if reset[i]:
             mi[0] = 0.0
@@ -160,7 +168,7 @@ def fopid_step(obs, gains, sos_int, sos_der, gl_w, m, mode, dt, k_lat, use_gl,  
         pos = 0 if reset[i] else (hpos[i] + 1) % n_hist
         e_head = guided_heading_error(o, k_lat)[0]
         for c in range(2):
-            g = 5 * c
+            g = N_FOPID * c
             e = e_head if c == 0 else o[O_SE]
             if reset[i]:  # the derivative starts at rest on the first error: no kick
                 integ[i, c] = 0.0
@@ -174,11 +182,11 @@ def fopid_step(obs, gains, sos_int, sos_der, gl_w, m, mode, dt, k_lat, use_gl,  
                 acc = 0.0
                 for j in range(n_hist):
                     acc += gl_w[row, c, j] * hist[i, c, (pos - j) % n_hist]
-                d_frac = acc / dt ** gains[row, g + 4]
+                d_frac = acc / dt ** gains[row, g + G_MU]
             else:
                 d_frac = sos_step(sos_der[row, c], st_der[i, c], (e - prev[i, c]) / dt)
             prev[i, c] = e
-            u = gains[row, g] * e + gains[row, g + 1] * i_frac + gains[row, g + 2] * d_frac
+            u = gains[row, g + G_KP] * e + gains[row, g + G_KI] * i_frac + gains[row, g + G_KD] * d_frac
             lim = dmax if c == 0 else amax
             uc = min(max(u, -lim), lim)
             if not ((u > lim and e > 0.0) or (u < -lim and e < 0.0)):
@@ -206,7 +214,8 @@ def pid_step(obs, gains, m, mode, dt, k_lat, mem, reset, act, dem):  # type: ign
             if reset[i]:
                 mem[i, c] = 0.0
                 mem[i, 2 + c] = e
-            u = g[3 * c] * e + g[3 * c + 1] * mem[i, c] + g[3 * c + 2] * (e - mem[i, 2 + c]) / dt
+            j = N_PID * c
+            u = g[j + G_KP] * e + g[j + G_KI] * mem[i, c] + g[j + G_KD] * (e - mem[i, 2 + c]) / dt
             mem[i, 2 + c] = e
             lim = dmax if c == 0 else amax
             uc = min(max(u, -lim), lim)

@@ -52,8 +52,10 @@ class FOPID(ScriptedController):
     :param memory: Grünwald-Letnikov memory [samples]
     """
 
-    SHARED_NAMES: ClassVar[tuple[str, ...]] = ("Kp", "Ki", "Kd", "lam", "mu")
+    SHARED_NAMES: ClassVar[tuple[str, ...]] = K.FOPID_GAINS
     GAIN_NAMES: ClassVar[tuple[str, ...]] = per_channel(SHARED_NAMES)
+    _LAM: ClassVar[list[int]] = [GAIN_NAMES.index("lam_heading"), GAIN_NAMES.index("lam_speed")]
+    _MU: ClassVar[list[int]] = [GAIN_NAMES.index("mu_heading"), GAIN_NAMES.index("mu_speed")]
     PRESET_FILE: ClassVar[str] = "fopid.json"
 
     def __init__(self, gains: Any, *, band: tuple[float, float] = DEFAULT_BAND, order: int = 5,
@@ -66,13 +68,13 @@ class FOPID(ScriptedController):
         self._design()
 
     def _check_gains(self, gains: np.ndarray) -> None:
-        orders = gains[:, [3, 4, 8, 9]]
+        orders = gains[:, [*self._LAM, *self._MU]]
         if np.any(orders < 0) or np.any(orders > 1):
             raise ValueError(f"FOPID orders lam and mu must be in [0, 1], got {orders.tolist()}")
 
     def _design(self) -> None:
         """Discretize s^(1-lam) and s^(mu-1) for every gain row (padded to a common section count)."""
-        lams, mus = self.gains[:, [3, 8]], self.gains[:, [4, 9]]
+        lams, mus = self.gains[:, self._LAM], self.gains[:, self._MU]
         self._sos_int = discrete_operators(1.0 - lams, self.dt, self.band, self.order, refined=False)
         self._sos_der = discrete_operators(mus - 1.0, self.dt, self.band, self.order, refined=False)
         self._gl = np.array([[grunwald_weights(mu, self.memory) for mu in row] for row in mus])
@@ -117,7 +119,7 @@ class PID(ScriptedController):
     """Integer-order PID on both channels, u = Kp e + Ki int e + Kd (e_k - e_k-1)/dt, with the
     channels and anti-windup of :class:`FOPID`; gains per channel (six) or one shared set (three)."""
 
-    SHARED_NAMES: ClassVar[tuple[str, ...]] = ("Kp", "Ki", "Kd")
+    SHARED_NAMES: ClassVar[tuple[str, ...]] = K.PID_GAINS
     GAIN_NAMES: ClassVar[tuple[str, ...]] = per_channel(SHARED_NAMES)
     PRESET_FILE: ClassVar[str] = "pid.json"
 

@@ -35,7 +35,7 @@ class STSMC(ScriptedController):
     ((2,), True)
     """
 
-    GAIN_NAMES: ClassVar[tuple[str, ...]] = ("C1", "C2", "K1", "K2")
+    GAIN_NAMES: ClassVar[tuple[str, ...]] = K.STSMC_GAINS
     PRESET_FILE: ClassVar[str] = "stsmc.json"
 
     def __init__(self, gains: Any, *, implicit: bool = True, **kwargs: Any) -> None:

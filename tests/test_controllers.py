@@ -416,3 +416,18 @@ def test_tuned_presets_hold_their_tuning_scenario_on_ten_seeds(name: str, preset
     assert not traces["terminated"].any()
     rms = np.sqrt(np.mean(traces["heading_error"][200:] ** 2, axis=0))
     assert rms.max() < 0.05, rms
+
+
+def test_controllers_and_train_use_only_public_agv_env_names() -> None:
+    """controllers/ and train/ import agv_env's public modules only: the actuator model, the
+    layout, the envs, never the compiled kernels or the batch core."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    private = re.compile(r"agv_env(\.|\s+import\s+)(_\w+|core\b)|TrackingCore")
+    offenders = [f"{path.relative_to(root)}:{n}: {line.strip()}"
+                 for folder in ("controllers", "train") for path in sorted((root / folder).rglob("*.py"))
+                 for n, line in enumerate(path.read_text().splitlines(), 1)
+                 if line.lstrip().startswith(("import", "from")) and private.search(line)]
+    assert not offenders, offenders
