@@ -316,7 +316,7 @@ class TrackingCore:
             corridor = ref.corridor if user_corridor is None else user_corridor
             corridors.append(ref.corridor)
             timing = L.TIMING_TIME if ref.timing == "time" else L.TIMING_PATH
-            entries.append(np.array([offset, len(ref.table), ref.dt, timing, corridor, k, ref.initial_heading]))
+            entries.append(_meta_row(offset, len(ref.table), ref.dt, timing, corridor, k, ref.initial_heading))
             tables.append(ref.table)
             offset += len(ref.table)
         self.road_rows = math.ceil(duration / DT_ROAD) + 1
@@ -369,8 +369,8 @@ class TrackingCore:
         e = self._entries[k]
         if e is not None:
             return e
-        return np.array([self._road_base + row * self.road_rows, self.road_rows, DT_ROAD, L.TIMING_PATH,
-                         self._road_corridor, k, 0.0])
+        return _meta_row(self._road_base + row * self.road_rows, self.road_rows, DT_ROAD, L.TIMING_PATH,
+                         self._road_corridor, k, 0.0)
 
     def _extreme_params(self) -> list[VehicleParams]:
         ranges = self.cfg["randomize"]
@@ -456,6 +456,15 @@ class TrackingCore:
         if bad >= 0:
             raise ValueError(f"action {a[bad].tolist()} of env {bad} is not finite; actions must be "
                              "finite (values outside [-1, 1] are clipped); nothing was stepped")
+
+
+def _meta_row(offset: int, length: int, dt: float, timing: int, corridor: float, scenario: int,
+              heading: float) -> np.ndarray:
+    """A vehicle's reference meta row (agv_env.layout ``M_*``)."""
+    m = np.zeros(L.N_META)
+    m[L.M_OFF], m[L.M_LEN], m[L.M_DT], m[L.M_TIMING] = offset, length, dt, timing
+    m[L.M_CORRIDOR], m[L.M_SCEN], m[L.M_PSI0] = corridor, scenario, heading
+    return m
 
 
 def info_dict(values: list[float]) -> dict[str, Any]:

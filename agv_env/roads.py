@@ -99,40 +99,52 @@ def road_options(options: Mapping[str, Any]) -> RoadOptions:
                        straight_probability=float(o.straight_probability), lead_in=float(o.lead_in))
 
 
+# columns of the packed arguments of build_road
+A_SPEED_LO, A_SPEED_HI, A_CURVATURE_PROFILE, A_LAT_ACCEL, A_LONG_ACCEL = 0, 1, 2, 3, 4
+A_KAPPA_MAX, A_KAPPA_RATE, A_SEG_LO, A_SEG_HI, A_P_STRAIGHT, A_LEAD_IN = 5, 6, 7, 8, 9, 10
+A_STEER, A_WHEELBASE, A_KV = 11, 12, 13
+N_ARGS = 14
+
+
 def road_arguments(o: RoadOptions, params: VehicleParams) -> np.ndarray:
-    """The numbers :func:`build_road` needs, packed for the kernel."""
-    steer = 0.5 * params.max_steer_angle  # steady-state road-wheel angle kept for the driver
-    return np.array([o.speed[0], o.speed[1], 1.0 if o.speed_profile == "curvature" else 0.0,
-                     o.max_lateral_accel, o.max_longitudinal_accel, o.max_curvature, o.max_curvature_rate,
-                     o.segment_length[0], o.segment_length[1], o.straight_probability, o.lead_in,
-                     steer, params.wheelbase, params.understeer_gradient])
+    """The numbers :func:`build_road` needs, packed for the kernel (columns ``A_*``)."""
+    a = np.zeros(N_ARGS)
+    a[A_SPEED_LO], a[A_SPEED_HI] = o.speed
+    a[A_CURVATURE_PROFILE] = 1.0 if o.speed_profile == "curvature" else 0.0
+    a[A_LAT_ACCEL], a[A_LONG_ACCEL] = o.max_lateral_accel, o.max_longitudinal_accel
+    a[A_KAPPA_MAX], a[A_KAPPA_RATE] = o.max_curvature, o.max_curvature_rate
+    a[A_SEG_LO], a[A_SEG_HI] = o.segment_length
+    a[A_P_STRAIGHT], a[A_LEAD_IN] = o.straight_probability, o.lead_in
+    a[A_STEER] = 0.5 * params.max_steer_angle  # steady-state road-wheel angle kept for the driver
+    a[A_WHEELBASE], a[A_KV] = params.wheelbase, params.understeer_gradient
+    return a
 
 
 @njit(cache=True, nogil=True)
 def curvature_limit(args, v):  # type: ignore[no-untyped-def]
     """Largest |kappa| at speed v [1/m] (see the module doc)."""
-    kmax = args[5]
-    steer, wheelbase, kv = args[11], args[12], args[13]
-    if args[2] == 0.0:  # constant speed: also the lateral-acceleration limit
-        kmax = min(kmax, args[3] / (v * v))
+    kmax = args[A_KAPPA_MAX]
+    steer, wheelbase, kv = args[A_STEER], args[A_WHEELBASE], args[A_KV]
+    if args[A_CURVATURE_PROFILE] == 0.0:  # constant speed: also the lateral-acceleration limit
+        kmax = min(kmax, args[A_LAT_ACCEL] / (v * v))
         return min(kmax, steer / (wheelbase + max(kv, 0.0) * v * v))
     # curvature profile: in a bend the speed is at most sqrt(a_lat / kappa), so L kappa + Kv a_lat <= steer
-    return min(kmax, (steer - max(kv, 0.0) * args[3]) / wheelbase)
+    return min(kmax, (steer - max(kv, 0.0) * args[A_LAT_ACCEL]) / wheelbase)
 
 
 @njit(cache=True, nogil=True)
 def build_road(u, args, duration, out):  # type: ignore[no-untyped-def]
     """Fill ``out`` ((K, N_REF), K = duration / DT_ROAD + 1) with a road drawn from the uniform
     numbers ``u`` (N_DRAWS of them). Returns the road's speed cap [m/s]."""
-    v_cap = args[0] + u[0] * (args[1] - args[0])
+    v_cap = args[A_SPEED_LO] + u[0] * (args[A_SPEED_HI] - args[A_SPEED_LO])
     kmax = curvature_limit(args, v_cap)
-    rate = args[6]
+    rate = args[A_KAPPA_RATE]
     length = v_cap * duration * 1.05 + 50.0
     n = math.ceil(length / DS_FINE) + 2
     kap = np.empty(n)
     # curvature profile: lead-in straight, then (hold, ramp) pairs
     j = 0
-    lead = int(args[10] / DS_FINE)
+    lead = int(args[A_LEAD_IN] / DS_FINE)
     k_now = 0.0
     while j < n and j < lead:
         kap[j] = 0.0
@@ -146,7 +158,7 @@ def build_road(u, args, duration, out):  # type: ignore[no-untyped-def]
         else:
             a, b, c = 1.0, 0.5, 0.5
         seg += 1
-        target = 0.0 if a < args[9] else (2.0 * b - 1.0) * kmax
+        target = 0.0 if a < args[A_P_STRAIGHT] else (2.0 * b - 1.0) * kmax
         ramp = math.ceil(abs(target - k_now) / rate / DS_FINE)
         for r in range(1, ramp + 1):
             if j >= n:
@@ -154,7 +166,7 @@ def build_road(u, args, duration, out):  # type: ignore[no-untyped-def]
             kap[j] = k_now + (target - k_now) * r / ramp
             j += 1
         k_now = target
-        hold = int((args[7] + c * (args[8] - args[7])) / DS_FINE)
+        hold = int((args[A_SEG_LO] + c * (args[A_SEG_HI] - args[A_SEG_LO])) / DS_FINE)
         for _ in range(hold):
             if j >= n:
                 break
@@ -164,10 +176,10 @@ def build_road(u, args, duration, out):  # type: ignore[no-untyped-def]
     v = np.empty(n)
     for j in range(n):
         v[j] = v_cap
-        if args[2] != 0.0 and kap[j] != 0.0:
-            v[j] = min(v_cap, math.sqrt(args[3] / abs(kap[j])))
-    if args[2] != 0.0:
-        along = 2.0 * args[4] * DS_FINE
+        if args[A_CURVATURE_PROFILE] != 0.0 and kap[j] != 0.0:
+            v[j] = min(v_cap, math.sqrt(args[A_LAT_ACCEL] / abs(kap[j])))
+    if args[A_CURVATURE_PROFILE] != 0.0:
+        along = 2.0 * args[A_LONG_ACCEL] * DS_FINE
         for j in range(1, n):  # accelerate at most a_long
             v[j] = min(v[j], math.sqrt(v[j - 1] * v[j - 1] + along))
         for j in range(n - 2, -1, -1):  # brake at most a_long
