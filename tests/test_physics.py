@@ -330,3 +330,33 @@ def test_kernel_physics_frequency_rounding() -> None:
     core = env.unwrapped._core
     assert core.dt_sim == pytest.approx(1 / 300)  # 3 substeps of the 100 Hz control period
     assert agv_env.default_config()["physics_frequency"] == 200.0
+
+
+def test_current_limit_with_underdamped_motor_modes_matches_hybrid_solve_ivp() -> None:
+    """A light rotor and a stiff winding make the steering motor's (i, w) modes complex: the
+    current rings, and the kernel leaves its zero-order-hold fast path for the general phase
+    solution (the extrema every pi/q, the crossings located in between)."""
+    st = dataclasses.replace(THESIS.steering, inertia=2e-6, resistance=0.01, max_voltage=48.0)
+    p = dataclasses.replace(THESIS, steering=st)
+    a, _, _ = motor_state_space(st)
+    assert np.iscomplex(np.linalg.eigvals(a)).all()
+    freq = 5000.0  # the ringing lasts about a millisecond: sample inside it
+    env = straight_env(action_mode="voltage", params=p, control_frequency=freq, physics_frequency=freq)
+    env.reset(seed=0, options={"speed": 20.0})
+    core = env.unwrapped._core
+    assert core.P[0, L.P_SREAL] == 0.0
+    volts = np.array([48, 48, 48, -48, -48, 30, 0, -48, 48, 10] * 6, dtype=float)
+    hold = core.S[0, L.S_A1]
+    got = []
+    for v in volts:
+        env.step(np.array([v / st.max_voltage, hold]))
+        got.append(core.S[0, [L.S_SI, L.S_SW, L.S_STH]].copy())
+    dt = 1.0 / freq
+    t = np.arange(1, len(volts) + 1) * dt
+    _, ref = limited_motor_ivp(st, st.inertia, lambda tt: volts[min(int(tt / dt), len(volts) - 1)],
+                               t[-1], [0.0, 0.0, 0.0], t_eval=t)
+    got_arr = np.array(got).T
+    assert np.abs(ref[0]).max() == pytest.approx(st.max_current)  # the limit was reached
+    assert np.abs(got_arr[0]).max() <= st.max_current
+    scale = np.abs(ref).max(axis=1)
+    assert np.all(np.abs(got_arr - ref).max(axis=1) <= 1e-7 * scale)
