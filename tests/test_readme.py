@@ -17,4 +17,5 @@ def test_readme_examples_run() -> None:
     info = namespace["info"]
     assert info["t"] > 1.0 and abs(info["lateral_error"]) < 4.0
     assert namespace["batch_obs"].shape == (4096, 19)
+    assert namespace["mix_obs"].shape == (64, 19) and len(set(namespace["mix_info"]["scenario_id"])) == 3
     assert namespace["mean_reward"] > 0

@@ -171,3 +171,16 @@ def test_new_id_is_registered_with_a_vector_entry_point() -> None:
     spec = gym.spec("agv_env/RandomRoad-v0")
     assert spec.vector_entry_point is not None and spec.max_episode_steps is None
     assert "random_road" in agv_env.SCENARIO_NAMES
+
+
+def test_both_checkers_are_clean_on_a_scenario_mix() -> None:
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    kwargs = {"scenario": ["random_road", "circle", "constant_heading"], "randomize": True}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make("agv_env/Tracking-v0", **kwargs).unwrapped, skip_render_check=True)
+        sb3_check_env(gym.make("agv_env/Tracking-v0", **kwargs), warn=True)
