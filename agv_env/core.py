@@ -303,7 +303,6 @@ class TrackingCore:
         corridors: list[float] = []
         offset = 0
         self._road_args: np.ndarray | None = None
-        self.references: dict[str, Reference] = {}
         for k, name in enumerate(self.scenarios):
             opts = cfg["options_by_scenario"][name]
             if name == ROAD:
@@ -312,7 +311,6 @@ class TrackingCore:
                 entries.append(None)
                 continue
             ref = build_reference(name, duration, **opts)
-            self.references[name] = ref
             corridor = ref.corridor if user_corridor is None else user_corridor
             corridors.append(ref.corridor)
             timing = L.TIMING_TIME if ref.timing == "time" else L.TIMING_PATH
