@@ -97,7 +97,10 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     discretized exactly (zero-order hold) and the body is integrated by RK4 at
     ``physics_frequency``; the policy acts at ``control_frequency``. The reference is one of the
     scenarios of :mod:`agv_env.references` (the thesis's sine heading and heading step, a circle,
-    the ISO 3888-2 double lane change, a figure eight, or user waypoints).
+    the ISO 3888-2 double lane change, a figure eight, or user waypoints), a procedural road of
+    :mod:`agv_env.roads` drawn anew at every reset (``random_road``), or a list of these from
+    which every reset draws one. The motor drivers limit the current inside the integration
+    (:mod:`agv_env.actuators`).
 
     ## Action Space
     ``Box(-1, 1, (2,), float32)``: [steering channel, drive channel]. Finite values outside
@@ -171,7 +174,9 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     earlier of the two.
 
     ## Version History
-    * v0: Initial version.
+    * v0: Initial version. Since 0.1.0 of the core v2: a reference per vehicle (``random_road``,
+      scenario lists), no registered step limit (``horizon`` is the episode length), the current
+      limit held inside the integration.
 
     ## Example
     >>> import gymnasium as gym
