@@ -310,7 +310,9 @@ def test_bad_controller_input_is_rejected() -> None:
 @pytest.mark.parametrize("lam", [0.1, 0.553, 0.684, 0.9])
 def test_fopid_fractional_integral_of_a_step_is_t_to_the_lambda(lam: float) -> None:
     """D^-lam of a unit step, through the controller's own sections (the left Riemann sum of the
-    step, then s^(1-lam)), is within 1 % of t^lam / Gamma(1 + lam) from 0.1 s to 1000 s."""
+    step, then s^(1-lam)), is within 1 % of t^lam / Gamma(1 + lam) from 0.1 s to 1000 s. (For
+    lam -> 0, s^(1-lam) nears a Tustin differentiator, which rings at Nyquist for the first few
+    samples of a ramp: 1.7 % at 0.1 s and 1.0 % from 0.2 s at lam = 1e-4, measured.)"""
     ctrl = FOPID({"Kp": 0.0, "Ki": 1.0, "Kd": 0.0, "lam": lam, "mu": 0.5})
     dt = ctrl.dt
     t = np.arange(int(1000 / dt) + 1) * dt
