@@ -137,11 +137,16 @@ _COLD_START = """
 import sys, time
 t0 = time.perf_counter()
 import gymnasium as gym
-if sys.argv[1].startswith("agv_env/"):
-    import agv_env
-env = gym.make(sys.argv[1])
-env.reset(seed=0)
-env.step(env.action_space.sample())
+if sys.argv[1] == "numba-floor":  # gymnasium, numba and one trivial cached function: no env at all
+    sys.path.insert(0, sys.argv[2])
+    import numba_floor
+    numba_floor.one(1.0)
+else:
+    if sys.argv[1].startswith("agv_env/"):
+        import agv_env
+    env = gym.make(sys.argv[1])
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
 print(time.perf_counter() - t0)
 """
 
@@ -172,10 +177,27 @@ print(json.dumps({"rss_before_mb": before, "rss_after_mb": rss_mb(), "tracemallo
 """
 
 
+_FLOOR_MODULE = """from numba import njit
+
+
+@njit(cache=True)
+def one(x):
+    return x + 1.0
+"""
+
+
 def cold_start(repeats: int, env_id: str = ENV_ID) -> dict[str, float]:
     """Seconds from ``import`` to the first step in a fresh interpreter (JIT caches warm: one
-    discarded run first), and the whole process wall time."""
+    discarded run first), and the whole process wall time. ``env_id="numba-floor"``: what numba
+    alone costs, a trivial cached function in a module of its own."""
     run = [sys.executable, "-c", _COLD_START, env_id]
+    if env_id == "numba-floor":
+        import tempfile
+
+        folder = Path(tempfile.gettempdir()) / "agv_env_numba_floor"
+        folder.mkdir(exist_ok=True)
+        (folder / "numba_floor.py").write_text(_FLOOR_MODULE)
+        run.append(str(folder))
     subprocess.run(run, check=True, capture_output=True)
     inside, wall = [], []
     for _ in range(max(3, repeats)):
@@ -272,6 +294,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                         min(reps, 3))
     cold = cold_start(reps)
     cold_pendulum = cold_start(reps, "Pendulum-v1")
+    cold_floor = cold_start(reps, "numba-floor")
     mem = memory(4096)
     mem_road = memory(4096, ROAD_ID)
     resets = {env_id: reset_cost(env_id, 200 if args.quick else 2000) for env_id in (ENV_ID, ROAD_ID)}
@@ -296,6 +319,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
          "anchor": "Pendulum-v1, same sequence", "anchor_value": cold_pendulum["import_make_step_s"],
          "ratio": cold["import_make_step_s"] / cold_pendulum["import_make_step_s"], "target": "<= 3x",
          "met": cold["import_make_step_s"] <= 3 * cold_pendulum["import_make_step_s"]},
+        {"figure": "the floor: import gymnasium + numba + one trivial cached njit call, fresh process [s]",
+         "value": cold_floor["import_make_step_s"], "anchor": "Pendulum-v1, same sequence",
+         "anchor_value": cold_pendulum["import_make_step_s"],
+         "ratio": cold_floor["import_make_step_s"] / cold_pendulum["import_make_step_s"], "target": "-",
+         "met": True},
         {"figure": "single-env reset [steps], SineHeading-v0", "value": resets[ENV_ID]["ratio"], "anchor": "-",
          "anchor_value": None, "ratio": None, "target": "<= 2 steps", "met": resets[ENV_ID]["ratio"] <= 2},
         {"figure": "single-env reset [steps], RandomRoad-v0 (draws and builds a road)",
@@ -308,7 +336,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
          "met": mem_road["vector_env_mb"] <= 300},
     ]
     result = {"machine": machine(), "args": {k: getattr(args, k) for k in Args.__dataclass_fields__},
-              "figures": figures, "cold_start": cold, "cold_start_pendulum": cold_pendulum, "memory": mem,
+              "figures": figures, "cold_start": cold, "cold_start_pendulum": cold_pendulum,
+              "cold_start_numba_floor": cold_floor, "memory": mem,
               "memory_random_road": mem_road, "reset_cost": resets, "scaling": scaling}
     print(render_table(result))
     write_json_atomic(out / "bench_env.json", result)

@@ -19,7 +19,7 @@ def test_bench_env_quick_writes_json_and_png(tmp_path: Path) -> None:
     assert "| figure | value | anchor" in res.stdout
     data = json.loads((tmp_path / "bench_env.json").read_text())
     names = [f["figure"] for f in data["figures"]]
-    assert len(names) == 10 and all(f["value"] > 0 for f in data["figures"])
+    assert len(names) == 11 and all(f["value"] > 0 for f in data["figures"])
     assert any("RandomRoad-v0" in n for n in names) and any("reset [steps]" in n for n in names)
     assert [r["num_envs"] for r in data["scaling"]] == [1, 16]
     assert (tmp_path / "scaling.png").stat().st_size > 1000
