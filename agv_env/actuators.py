@@ -236,6 +236,14 @@ def motor_step(i, w, u, load, resistance, inductance, kb, inertia, friction, ima
         i = i_ss + e0
         w = w_ss + e1
         t += tc
+    rem = h - t
+    if rem > 0.0:  # out of phases (only a current ringing faster than pi / (64 h) gets here):
+        y0 = i - i_ss  # finish the step voltage-driven and clip, rather than stop the clock
+        y1 = w - w_ss
+        e0, e1 = _free(s, m11, d2, q, a12, a21, y0, y1, rem)
+        th += w_ss * rem + (-a21 * (e0 - y0) + a11 * (e1 - y1)) / det
+        i = min(max(i_ss + e0, -imax), imax)
+        w = w_ss + e1
     return i, w, th
 
 
