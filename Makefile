@@ -8,12 +8,12 @@ STAMP := $(VENV)/.installed
 
 .PHONY: bench test lint install clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	# torch first, pinned: the CPU build on this machine's disk (a range would fetch a CUDA build)
 	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e ".[tune,sb3,highway,bench,dev]"
+	$(BIN)/pip install -q -e ".[tune,sb3,train,highway,bench,dev]"
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -3,6 +3,8 @@
     agv tune --controller stsmc --method pso --pop 20 --gens 20 --seed 0 --out gains.json
     agv tune ... --save-preset mine                 # stored in the user preset folder
     agv tune ... --save-preset mine --presets-dir DIR
+    agv train --scenario random_road circle --total-timesteps 2000000 --seed 0
+    agv train --resume runs/<run>
 """
 
 from __future__ import annotations
@@ -72,6 +74,12 @@ def build_parser() -> argparse.ArgumentParser:
                       help=f"folder of user presets (default: $AGV_PRESETS_DIR or {user_presets_dir()}); never "
                            "the installed package")
     tune.add_argument("--quiet", action="store_true", help="no per-generation progress")
+    from train.ppo import __doc__ as train_doc
+    from train.ppo import add_arguments
+
+    train = sub.add_parser("train", help="train PPO (stable-baselines3) on the envs, with checkpoints and --resume",
+                           description=train_doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(train)
     return parser
 
 
@@ -135,6 +143,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "tune":
         return cmd_tune(args, argv)
+    if args.command == "train":
+        from train.ppo import main as train_main
+
+        return train_main(args)
     return 2  # pragma: no cover - argparse rejects unknown commands
 
 

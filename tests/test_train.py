@@ -1,0 +1,90 @@
+"""`agv train`: a PPO smoke run, save/load/predict, and a SIGKILLed run that resumes (small, fast)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from train.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = ["--n-envs", "8", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2", "--horizon", "2",
+         "--eval-episodes", "2", "--no-progress-bar"]
+
+
+def _run_dir(out: Path) -> Path:
+    (run,) = [p for p in out.iterdir() if p.is_dir()]
+    return run
+
+
+def test_ppo_smoke_run_saves_loads_and_predicts(tmp_path: Path) -> None:
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agv_env.sb3 import TrackingVecEnv
+
+    assert main(["train", *SMALL, "--total-timesteps", "1024", "--checkpoint-every", "512", "--eval-every", "512",
+                 "--out", str(tmp_path)]) == 0
+    run = _run_dir(tmp_path)
+    args = json.loads((run / "args.json").read_text())
+    assert args["total_timesteps"] == 1024 and args["scenario"] == ["random_road"]
+    assert json.loads((run / "latest.json").read_text())["num_timesteps"] == 1024
+    assert (run / "eval" / "evaluations.npz").exists() and any((run / "tb").rglob("events.out.tfevents.*"))
+    assert not [p for p in run.rglob(".*") if p.is_file()]  # no temporaries left
+    venv = VecNormalize.load(str(run / "vecnormalize.pkl"), TrackingVecEnv(2, scenario="circle", horizon=2.0))
+    venv.training = False
+    model = PPO.load(run / "model.zip", device="cpu")
+    assert model.num_timesteps == 1024
+    obs = venv.reset()
+    action, _ = model.predict(obs, deterministic=True)
+    assert action.shape == (2, 2) and np.all(np.isfinite(action))
+
+
+def test_train_rejects_bad_arguments(tmp_path: Path) -> None:
+    assert main(["train", "--scenario", "moon", "--out", str(tmp_path)]) == 2
+    assert main(["train", "--batch-size", "100000", "--n-envs", "2", "--n-steps", "8", "--out", str(tmp_path)]) == 2
+    bad = tmp_path / "cfg.json"
+    bad.write_text(json.dumps({"n_envs": 4, "learning_rat": 1e-3}))
+    assert main(["train", "--config", str(bad), "--out", str(tmp_path)]) == 2
+    assert main(["train", "--resume", str(tmp_path / "nothing")]) == 2
+    assert not [p for p in tmp_path.iterdir() if p.is_dir()]  # no run folder was started
+
+
+@pytest.mark.slow
+def test_sigkilled_run_resumes_to_the_requested_timesteps(tmp_path: Path) -> None:
+    cfg = tmp_path / "run.json"
+    cfg.write_text(json.dumps({"total_timesteps": 8192, "n_envs": 8, "n_steps": 64, "batch_size": 256,
+                               "n_epochs": 2, "horizon": 2.0, "checkpoint_every": 512, "eval_every": 4096,
+                               "eval_episodes": 2, "progress_bar": False, "out": str(tmp_path / "runs")}))
+    cmd = [sys.executable, "-m", "train.cli", "train", "--config", str(cfg)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.time() + 120
+    latest = None
+    while time.time() < deadline:
+        runs = [p for p in (tmp_path / "runs").glob("*") if p.is_dir()] if (tmp_path / "runs").exists() else []
+        if runs and (runs[0] / "latest.json").exists():
+            latest = json.loads((runs[0] / "latest.json").read_text())["num_timesteps"]
+            if latest >= 1024:
+                break
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert latest is not None and latest < 8192, "the run ended before it could be killed"
+    run = _run_dir(tmp_path / "runs")
+    assert not (run / "model.zip").exists()  # killed before the end
+    res = subprocess.run([sys.executable, "-m", "train.cli", "train", "--resume", str(run)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert json.loads((run / "latest.json").read_text())["num_timesteps"] == 8192
+    from stable_baselines3 import PPO
+
+    assert PPO.load(run / "model.zip", device="cpu").num_timesteps == 8192
+    assert len(list((run / "checkpoints").iterdir())) <= 2

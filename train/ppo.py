@@ -1,0 +1,314 @@
+"""PPO on the AGV envs (stable-baselines3), readable top to bottom.
+
+    agv train --scenario random_road circle --total-timesteps 2000000 --seed 0
+    agv train --config run.json            # a JSON file of the fields below replaces the flags
+    agv train --resume runs/<run>          # continue an interrupted run from its last checkpoint
+
+Every run writes ``<out>/<scenario>__<mode>__s<seed>__<time>/``: ``args.json``, ``tb/``
+(TensorBoard), ``checkpoints/<timesteps>/`` (model with its optimizer, VecNormalize statistics,
+timestep count and RNG states; a checkpoint counts once its ``state.json`` is written, and
+``latest.json`` names the newest complete one), ``model.zip`` and ``vecnormalize.pkl`` at the end.
+Every file is written atomically, so a run killed at any moment (Ctrl-C or SIGKILL) resumes from
+its last checkpoint and loses at most one checkpoint interval.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import base64
+import dataclasses
+import inspect
+import itertools
+import json
+import pickle
+import random
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agv_env.files import atomic_path, write_json_atomic
+
+
+@dataclass
+class TrainArgs:
+    scenario: list[str] = field(default_factory=lambda: ["random_road"])
+    """scenario name(s); a list makes every reset draw one (never train on an evaluation scenario alone)"""
+    action_mode: str = "voltage"
+    """action mode of the env: voltage, setpoint or ideal"""
+    randomize: bool = True
+    """domain randomization of the vehicle at every reset (mass, yaw inertia, cornering stiffness)"""
+    horizon: float = 20.0
+    """episode length [s]"""
+    total_timesteps: int = 1_000_000
+    """env steps to train for, all sub-envs together"""
+    n_envs: int = 64
+    """sub-envs of the batched SB3 VecEnv"""
+    seed: int = 0
+    """seed of everything: Python, numpy, torch and the envs"""
+    learning_rate: float = 3e-4
+    """Adam step size"""
+    n_steps: int = 128
+    """steps per sub-env per rollout (a rollout is n_steps * n_envs transitions)"""
+    batch_size: int = 2048
+    """minibatch size of the PPO update"""
+    n_epochs: int = 10
+    """passes over each rollout"""
+    gamma: float = 0.99
+    """discount factor"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    clip_range: float = 0.2
+    """PPO clipping parameter"""
+    ent_coef: float = 0.0
+    """entropy bonus coefficient"""
+    net_arch: list[int] = field(default_factory=lambda: [64, 64])
+    """hidden layers of the policy and value networks"""
+    checkpoint_every: int = 100_000
+    """checkpoint interval [env steps]; at most this much is lost on an interruption"""
+    eval_every: int = 100_000
+    """evaluation interval [env steps] on held-aside roads (seeds the training never uses)"""
+    eval_episodes: int = 16
+    """episodes per evaluation"""
+    out: str = "runs"
+    """folder the run folder is created in"""
+    progress_bar: bool = True
+    """show a progress bar (tqdm / rich)"""
+
+
+KEEP_CHECKPOINTS = 2  # the newest ones; older checkpoints are deleted
+EVAL_SEED = 1_000_000  # held-aside roads: training sub-envs are seeded from seed .. seed + n_envs - 1
+
+
+def _field_docs(cls: type) -> dict[str, str]:
+    """The docstring under each field of a dataclass (the ``--help`` of its flag)."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs = {}
+    for node, nxt in itertools.pairwise(body):
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(nxt, ast.Expr) \
+                and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
+            docs[node.target.id] = nxt.value.value
+    return docs
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """One flag per :class:`TrainArgs` field, its docstring the help; plus --config and --resume."""
+    docs = _field_docs(TrainArgs)
+    for f in dataclasses.fields(TrainArgs):
+        flag = "--" + f.name.replace("_", "-")
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        if isinstance(default, bool):
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=docs[f.name])
+        elif isinstance(default, list):
+            kind = type(default[0]) if default else str
+            parser.add_argument(flag, nargs="+", type=kind, default=None, help=f"{docs[f.name]} (default: {default})")
+        else:
+            parser.add_argument(flag, type=type(default), default=None, help=f"{docs[f.name]} (default: {default})")
+    parser.add_argument("--config", help="JSON file of TrainArgs fields; flags given as well override it")
+    parser.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its last checkpoint")
+
+
+def args_from_namespace(ns: argparse.Namespace) -> TrainArgs:
+    """TrainArgs from a config file (if any) overridden by the flags given; validated."""
+    values: dict[str, Any] = {}
+    if getattr(ns, "config", None):
+        try:
+            values = json.loads(Path(ns.config).read_text())
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"cannot read config {ns.config!r}: {exc}") from exc
+        names = {f.name for f in dataclasses.fields(TrainArgs)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise ValueError(f"config {ns.config!r}: unknown field(s) {unknown}; valid: {', '.join(sorted(names))}")
+    for f in dataclasses.fields(TrainArgs):
+        given = getattr(ns, f.name, None)
+        if given is not None:
+            values[f.name] = given
+    args = TrainArgs(**values)
+    validate(args)
+    return args
+
+
+def validate(args: TrainArgs) -> None:
+    from agv_env import ACTION_MODES, SCENARIO_NAMES
+
+    if args.action_mode not in ACTION_MODES:
+        raise ValueError(f"unknown action_mode {args.action_mode!r}; valid choices: {', '.join(ACTION_MODES)}")
+    for name in args.scenario:
+        if name not in SCENARIO_NAMES:
+            raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIO_NAMES)}")
+    for name in ("total_timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "checkpoint_every", "eval_every",
+                 "eval_episodes"):
+        if int(getattr(args, name)) < 1:
+            raise ValueError(f"{name} must be >= 1, got {getattr(args, name)}")
+    if args.batch_size > args.n_steps * args.n_envs:
+        raise ValueError(f"batch_size ({args.batch_size}) must be <= n_steps * n_envs ({args.n_steps * args.n_envs})")
+
+
+def env_kwargs(args: TrainArgs) -> dict[str, Any]:
+    scenario: Any = args.scenario[0] if len(args.scenario) == 1 else list(args.scenario)
+    return {"scenario": scenario, "action_mode": args.action_mode, "randomize": True if args.randomize else None,
+            "horizon": args.horizon}
+
+
+def run_name(args: TrainArgs) -> str:
+    return f"{'+'.join(args.scenario)}__{args.action_mode}__s{args.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+# --- checkpoints ------------------------------------------------------------------------------
+def _rng_state(venv: Any) -> dict[str, Any]:
+    import torch
+
+    return {"python": base64.b64encode(pickle.dumps(random.getstate())).decode(),
+            # the legacy global state is what SB3's set_random_seed seeds, so it is what to keep
+            "numpy": base64.b64encode(pickle.dumps(np.random.get_state())).decode(),  # noqa: NPY002
+            "torch": base64.b64encode(torch.get_rng_state().numpy().tobytes()).decode(),
+            "envs": [g.bit_generator.state for g in (venv.venv._rngs or [])]}
+
+
+def _restore_rng_state(state: dict[str, Any], venv: Any) -> None:
+    import torch
+
+    random.setstate(pickle.loads(base64.b64decode(state["python"])))
+    np.random.set_state(pickle.loads(base64.b64decode(state["numpy"])))  # noqa: NPY002
+    torch.set_rng_state(torch.from_numpy(np.frombuffer(base64.b64decode(state["torch"]), dtype=np.uint8).copy()))
+    if state["envs"]:
+        rngs = [np.random.default_rng() for _ in state["envs"]]
+        for g, s in zip(rngs, state["envs"]):
+            g.bit_generator.state = s
+        venv.venv._rngs = rngs
+
+
+def save_checkpoint(run_dir: Path, model: Any) -> Path:
+    """Model (with its optimizer), VecNormalize statistics, timestep count and RNG states, each
+    file written atomically; ``state.json`` last, then ``latest.json`` points at it."""
+    steps = int(model.num_timesteps)
+    folder = run_dir / "checkpoints" / f"{steps:012d}"
+    folder.mkdir(parents=True, exist_ok=True)
+    with atomic_path(folder / "model.zip") as tmp:  # the temporary keeps the .zip suffix SB3 wants
+        model.save(tmp)
+    venv = model.get_env()
+    with atomic_path(folder / "vecnormalize.pkl") as tmp:
+        venv.save(str(tmp))
+    write_json_atomic(folder / "state.json", {"num_timesteps": steps, "rng": _rng_state(venv)})
+    write_json_atomic(run_dir / "latest.json", {"checkpoint": folder.name, "num_timesteps": steps})
+    for old in sorted((run_dir / "checkpoints").iterdir())[:-KEEP_CHECKPOINTS]:  # only after latest.json moved on
+        shutil.rmtree(old, ignore_errors=True)
+    return folder
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    """The newest complete checkpoint of a run (None if it has none)."""
+    try:
+        name = json.loads((run_dir / "latest.json").read_text())["checkpoint"]
+    except (OSError, ValueError, KeyError):
+        return None
+    folder = run_dir / "checkpoints" / name
+    return folder if (folder / "state.json").exists() else None
+
+
+def _callbacks(run_dir: Path, args: TrainArgs, eval_env: Any) -> list[Any]:
+    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+
+    class Checkpoint(BaseCallback):  # type: ignore[misc]
+        """At the start of a rollout (the update just done): a checkpoint every interval."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.last = -1
+
+        def _on_training_start(self) -> None:
+            self.last = int(self.model.num_timesteps)
+
+        def _on_rollout_start(self) -> None:
+            if self.model.num_timesteps - self.last >= args.checkpoint_every:
+                save_checkpoint(run_dir, self.model)
+                self.last = int(self.model.num_timesteps)
+
+        def _on_step(self) -> bool:
+            return True
+
+    evaluate = EvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
+                            eval_freq=max(1, args.eval_every // args.n_envs), log_path=str(run_dir / "eval"),
+                            best_model_save_path=None, deterministic=True, verbose=0)
+    return [Checkpoint(), evaluate]
+
+
+# --- the run ----------------------------------------------------------------------------------
+def train(args: TrainArgs, resume: str | Path | None = None) -> Path:
+    """Train (or resume) a run; returns its folder."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from agv_env.sb3 import TrackingVecEnv
+
+    if resume is not None:
+        run_dir = Path(resume)
+        try:
+            args = TrainArgs(**json.loads((run_dir / "args.json").read_text()))
+        except (OSError, ValueError, TypeError) as exc:
+            raise ValueError(f"{str(run_dir)!r} is not a run folder (no readable args.json): {exc}") from exc
+        ckpt = latest_checkpoint(run_dir)
+    else:
+        validate(args)
+        run_dir = Path(args.out) / run_name(args)
+        run_dir.mkdir(parents=True, exist_ok=False)
+        write_json_atomic(run_dir / "args.json", dataclasses.asdict(args))
+        ckpt = None
+
+    # --- seeding: everything random below draws from these ---------------------------------
+    set_random_seed(args.seed)  # Python, numpy, torch
+    venv = TrackingVecEnv(args.n_envs, full_info=False, **env_kwargs(args))
+    venv.seed(args.seed)
+    eval_raw = TrackingVecEnv(args.eval_episodes, full_info=False, **env_kwargs(args))
+    eval_raw.seed(EVAL_SEED)
+    # ------------------------------------------------------------------------------------------
+
+    if ckpt is None:
+        env = VecNormalize(venv, gamma=args.gamma)
+        model = PPO("MlpPolicy", env, learning_rate=args.learning_rate, n_steps=args.n_steps,
+                    batch_size=args.batch_size, n_epochs=args.n_epochs, gamma=args.gamma, gae_lambda=args.gae_lambda,
+                    clip_range=args.clip_range, ent_coef=args.ent_coef, seed=args.seed, device="cpu",
+                    policy_kwargs={"net_arch": list(args.net_arch)}, tensorboard_log=str(run_dir / "tb"), verbose=0)
+    else:
+        env = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
+        model = PPO.load(ckpt / "model.zip", env=env, device="cpu", tensorboard_log=str(run_dir / "tb"))
+        _restore_rng_state(json.loads((ckpt / "state.json").read_text())["rng"], env)
+    eval_env = VecNormalize(VecMonitor(eval_raw), training=False, norm_reward=False, gamma=args.gamma)
+    remaining = args.total_timesteps - int(model.num_timesteps)
+    if remaining > 0:
+        try:
+            model.learn(remaining, callback=_callbacks(run_dir, args, eval_env), reset_num_timesteps=ckpt is None,
+                        tb_log_name="ppo", progress_bar=args.progress_bar)
+        except KeyboardInterrupt:  # Ctrl-C: keep what was learned since the last checkpoint too
+            save_checkpoint(run_dir, model)
+            raise
+    save_checkpoint(run_dir, model)
+    with atomic_path(run_dir / "model.zip") as tmp:
+        model.save(tmp)
+    with atomic_path(run_dir / "vecnormalize.pkl") as tmp:
+        env.save(str(tmp))
+    return run_dir
+
+
+def main(ns: argparse.Namespace) -> int:
+    try:
+        if ns.resume:
+            run_dir = train(TrainArgs(), resume=ns.resume)
+        else:
+            run_dir = train(args_from_namespace(ns))
+    except ValueError as exc:
+        print(f"agv train: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("agv train: interrupted; resume with --resume", file=sys.stderr)
+        return 130
+    print(f"trained -> {run_dir}")
+    return 0
