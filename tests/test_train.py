@@ -88,3 +88,12 @@ def test_sigkilled_run_resumes_to_the_requested_timesteps(tmp_path: Path) -> Non
 
     assert PPO.load(run / "model.zip", device="cpu").num_timesteps == 8192
     assert len(list((run / "checkpoints").iterdir())) <= 2
+
+
+def test_bench_train_smoke(tmp_path: Path) -> None:
+    res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_train.py"), "--rollouts", "1", "--n-envs",
+                          "4", "--n-steps", "32", "--batch-size", "64", "--epochs", "1", "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=600, cwd=ROOT, check=True)
+    assert "| Pendulum-v1 (make_vec_env) |" in res.stdout and "ratio" in res.stdout
+    data = json.loads((tmp_path / "bench_train.json").read_text())
+    assert data["agv_env"]["env_steps_per_s"] > 0 and data["pendulum"]["env_steps_per_s"] > 0

@@ -1,0 +1,122 @@
+"""PPO training throughput: our env against Pendulum-v1 with the same PPO configuration, in the
+same run, plus where a training iteration spends its time.
+
+Both train stable-baselines3 PPO (MlpPolicy 64x64, CPU) for ``--rollouts`` rollouts of
+``n_envs * n_steps`` transitions: ours through the batched ``TrackingVecEnv`` inside VecNormalize,
+Pendulum through SB3's ``make_vec_env`` (a DummyVecEnv, a Python loop over its sub-envs) inside
+VecNormalize. Target: ours >= 1.2x Pendulum's env-steps/s (the env is never the bottleneck).
+
+    python benchmarks/bench_train.py
+    python benchmarks/bench_train.py --rollouts 1 --n-envs 8 --n-steps 32 --batch-size 128 --epochs 1  # smoke
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from agv_env.files import write_json_atomic
+
+
+class _Timed:
+    """Wraps a VecEnv's step_wait to add up the env's own time."""
+
+    def __init__(self, venv: Any) -> None:
+        self.venv = venv
+        self.seconds = 0.0
+        inner = venv.step_wait
+
+        def step_wait() -> Any:
+            t0 = time.perf_counter()
+            out = inner()
+            self.seconds += time.perf_counter() - t0
+            return out
+
+        venv.step_wait = step_wait
+
+
+def measure(make_env: Any, args: argparse.Namespace) -> dict[str, float]:
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(os.cpu_count() or 1)
+    raw = make_env()
+    timer = _Timed(raw)
+    env = VecNormalize(raw)
+    marks: dict[str, float] = {"collect": 0.0, "update": 0.0}
+
+    class Split(BaseCallback):  # type: ignore[misc]
+        t_start = 0.0
+        t_end = 0.0
+
+        def _on_rollout_start(self) -> None:
+            now = time.perf_counter()
+            if self.t_end:
+                marks["update"] += now - self.t_end
+            self.t_start = now
+
+        def _on_rollout_end(self) -> None:
+            self.t_end = time.perf_counter()
+            marks["collect"] += self.t_end - self.t_start
+
+        def _on_step(self) -> bool:
+            return True
+
+    model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.epochs,
+                seed=0, device="cpu", verbose=0)
+    model.learn(args.n_envs * args.n_steps, callback=Split())  # warm up: JIT caches, torch kernels
+    timer.seconds = 0.0
+    marks["collect"] = marks["update"] = 0.0
+    steps = args.rollouts * args.n_envs * args.n_steps
+    split = Split()
+    t0 = time.perf_counter()
+    model.learn(steps, callback=split, reset_num_timesteps=False)
+    wall = time.perf_counter() - t0
+    marks["update"] += time.perf_counter() - split.t_end  # the last update
+    return {"env_steps_per_s": steps / wall, "wall_s": wall, "collect_s": marks["collect"],
+            "update_s": marks["update"], "env_s": timer.seconds,
+            "policy_and_buffer_s": marks["collect"] - timer.seconds}
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--n-envs", type=int, default=64)
+    p.add_argument("--n-steps", type=int, default=128)
+    p.add_argument("--batch-size", type=int, default=2048)
+    p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--rollouts", type=int, default=3)
+    p.add_argument("--out", default="benchmarks/results")
+    args = p.parse_args(argv)
+    import gymnasium as gym
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import agv_env  # noqa: F401
+    from agv_env.sb3 import TrackingVecEnv
+
+    ours = measure(lambda: TrackingVecEnv(args.n_envs, full_info=False, scenario="random_road", randomize=True), args)
+    pend = measure(lambda: make_vec_env(lambda: gym.make("Pendulum-v1"), n_envs=args.n_envs, seed=0), args)
+    ratio = ours["env_steps_per_s"] / pend["env_steps_per_s"]
+    print(f"PPO n_envs={args.n_envs} n_steps={args.n_steps} batch={args.batch_size} epochs={args.epochs}, "
+          f"{args.rollouts} rollouts of {args.n_envs * args.n_steps} transitions\n")
+    print("| env | env-steps/s | wall [s] | env step [s] | policy + buffer [s] | update [s] |")
+    print("|---|---|---|---|---|---|")
+    for name, r in (("agv_env RandomRoad (TrackingVecEnv)", ours), ("Pendulum-v1 (make_vec_env)", pend)):
+        print(f"| {name} | {r['env_steps_per_s']:,.0f} | {r['wall_s']:.2f} | {r['env_s']:.2f} | "
+              f"{r['policy_and_buffer_s']:.2f} | {r['update_s']:.2f} |")
+    print(f"\nratio {ratio:.2f}x (target >= 1.2x: {'yes' if ratio >= 1.2 else 'NO'})")
+    result = {"args": vars(args), "agv_env": ours, "pendulum": pend, "ratio": ratio, "met": ratio >= 1.2,
+              "cpus": os.cpu_count()}
+    path = Path(args.out) / "bench_train.json"
+    write_json_atomic(path, result)
+    print(f"wrote {path}")
+    return result
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
