@@ -46,6 +46,20 @@ def test_ppo_smoke_run_saves_loads_and_predicts(tmp_path: Path) -> None:
     obs = venv.reset()
     action, _ = model.predict(obs, deterministic=True)
     assert action.shape == (2, 2) and np.all(np.isfinite(action))
+    # the loaded policy normalizes inside: on raw observations it acts as SB3 does on normalized ones
+    from agv_env.evaluation import rollout
+    from train.ppo import load_policy
+
+    policy = load_policy(run)
+    raw = venv.get_original_obs()
+    np.testing.assert_array_equal(policy.predict(raw)[0], action)
+    np.testing.assert_array_equal(policy.predict(raw[0])[0], model.predict(obs[0], deterministic=True)[0])
+    traces = rollout(policy, [0, 1], scenario="circle", horizon=1.0)  # like any controller
+    assert np.all(np.isfinite(traces["lateral_error"]))
+    with pytest.raises(ValueError, match="non-finite"):
+        policy.predict(np.full(19, np.nan, np.float32))
+    with pytest.raises(ValueError, match=r"no model\.zip"):
+        load_policy(tmp_path / "missing")
 
 
 def test_train_rejects_bad_arguments(tmp_path: Path) -> None:

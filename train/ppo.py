@@ -312,3 +312,67 @@ def main(ns: argparse.Namespace) -> int:
         return 130
     print(f"trained -> {run_dir}")
     return 0
+
+
+# --- trained policies as predictors -------------------------------------------------------------
+class TrainedPolicy:
+    """A trained PPO policy with its observation normalization inside, behind the controllers'
+    ``predict`` protocol: raw env observations in, actions out, so every rollout code treats it
+    like STSMC (``agv_env.evaluation.rollout``, SB3's ``evaluate_policy``).
+
+    :param model: the SB3 model
+    :param obs_rms: VecNormalize's observation statistics (None: no normalization)
+    :param clip_obs: VecNormalize's clip of normalized observations
+    :param epsilon: VecNormalize's epsilon
+    :param action_mode: the action mode it was trained for
+    """
+
+    def __init__(self, model: Any, obs_rms: Any, clip_obs: float, epsilon: float, action_mode: str) -> None:
+        self.model = model
+        self.obs_rms = obs_rms
+        self.clip_obs = float(clip_obs)
+        self.epsilon = float(epsilon)
+        self.action_mode = action_mode
+
+    def normalize(self, observation: np.ndarray) -> np.ndarray:
+        """VecNormalize's transform of raw observations (float32, as it returns them)."""
+        obs = np.asarray(observation, dtype=np.float32)
+        if self.obs_rms is None:
+            return obs
+        out = np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon), -self.clip_obs,
+                      self.clip_obs)
+        return out.astype(np.float32)
+
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """Actions for single ``(19,)`` or batched ``(n, 19)`` raw observations."""
+        obs = np.asarray(observation)
+        if not np.all(np.isfinite(obs)):
+            raise ValueError("observation contains non-finite values")
+        return self.model.predict(self.normalize(obs), state=state, episode_start=episode_start,
+                                  deterministic=deterministic)
+
+
+def load_policy(path: str | Path) -> TrainedPolicy:
+    """A :class:`TrainedPolicy` from a run folder (its final ``model.zip`` and
+    ``vecnormalize.pkl``) or from a folder holding those two files. Loads on CPU, no network.
+    Loading a model zip unpickles it: load only files you trust."""
+    from stable_baselines3 import PPO
+
+    folder = Path(path)
+    model_path, stats_path = folder / "model.zip", folder / "vecnormalize.pkl"
+    if not model_path.is_file():
+        raise ValueError(f"no model.zip in {str(folder)!r} (a run folder or a folder with model.zip and "
+                         "vecnormalize.pkl)")
+    model = PPO.load(model_path, device="cpu")
+    obs_rms, clip, eps = None, 10.0, 1e-8
+    if stats_path.is_file():
+        with open(stats_path, "rb") as fh:
+            stats = pickle.load(fh)  # VecNormalize pickles itself without its venv
+        obs_rms = stats.obs_rms if stats.norm_obs else None
+        clip, eps = stats.clip_obs, stats.epsilon
+    mode = "voltage"
+    args_file = folder / "args.json"
+    if args_file.is_file():
+        mode = json.loads(args_file.read_text()).get("action_mode", mode)
+    return TrainedPolicy(model, obs_rms, clip, eps, mode)
