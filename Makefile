@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml Makefile
 	$(BIN)/pip install -q --upgrade pip
 	# torch first, pinned: the CPU build on this machine's disk (a range would fetch a CUDA build)
 	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e ".[tune,sb3,train,highway,bench,dev]"
+	$(BIN)/pip install -q -e ".[tune,sb3,train,zoo,highway,bench,dev]"
 	touch $(STAMP)
 
 install: $(STAMP)
