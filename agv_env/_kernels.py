@@ -16,7 +16,7 @@ import types
 from numba import njit, prange
 
 from agv_env import layout as L
-from agv_env.actuators import action_to_inputs, motor_peak_inside, motor_step, resistance_force, steady_drive
+from agv_env.actuators import action_to_inputs, motor_step, resistance_force, steady_drive, zoh_stays_inside
 from agv_env.layout import (
     C_DTCTRL,
     C_DTSIM,
@@ -217,11 +217,7 @@ def steering_motor_substep(p, s, u, dt):  # type: ignore[no-untyped-def]
         i_n = p[a] * i + p[a + 1] * w + p[a + 2] * th + p[b] * u
         w_n = p[a + 3] * i + p[a + 4] * w + p[a + 5] * th + p[b + 1] * u
         th_n = p[a + 6] * i + p[a + 7] * w + p[a + 8] * th + p[b + 2] * u
-        # inside at both ends, and i' of one sign at both (with real modes i' has at most one
-        # zero, so i is monotone over the step) or the one extremum inside too
-        if abs(i_n) <= imax:
-            fast = (u - r * i - kb * w) * (u - r * i_n - kb * w_n) >= 0.0 or motor_peak_inside(
-                i, w, u, 0.0, r, p[P_SL], kb, p[P_SJ], p[P_SB], imax, dt)
+        fast = zoh_stays_inside(i, w, i_n, w_n, u, 0.0, r, p[P_SL], kb, p[P_SJ], p[P_SB], imax, dt)
     if not fast:
         i_n, w_n, dth = motor_step(i, w, u, 0.0, r, p[P_SL], kb, p[P_SJ], p[P_SB], imax, dt)
         th_n = th + dth
@@ -251,8 +247,7 @@ def drive_motor_substep(p, s, u, dt):  # type: ignore[no-untyped-def]
         a, b, e = P_DAD, P_DBD, P_DED
         i_n = p[a] * i + p[a + 1] * w + p[b] * u + p[e] * load
         w_n = p[a + 2] * i + p[a + 3] * w + p[b + 1] * u + p[e + 1] * load
-        if abs(i_n) <= imax and ((u - r * i - kb * w) * (u - r * i_n - kb * w_n) >= 0.0 or motor_peak_inside(
-                i, w, u, load, r, p[P_DL], kb, p[P_DJ], p[P_DB], imax, dt)):
+        if zoh_stays_inside(i, w, i_n, w_n, u, load, r, p[P_DL], kb, p[P_DJ], p[P_DB], imax, dt):
             s[S_DI] = i_n
             s[S_DW] = w_n
             return

@@ -36,11 +36,11 @@ __all__ = [
     "demands_to_action",
     "drive_current_voltage",
     "force_limit",
-    "motor_peak_inside",
     "motor_step",
     "resistance_force",
     "steady_drive",
     "steer_servo_voltage",
+    "zoh_stays_inside",
 ]
 
 
@@ -55,6 +55,25 @@ def _modes(a11, a12, a21, a22):  # type: ignore[no-untyped-def]
     m11 = 0.5 * (a11 - a22)
     d2 = m11 * m11 + a12 * a21
     return s, m11, d2, math.sqrt(abs(d2))
+
+
+@_jit
+def _setup(u, load, resistance, inductance, kb, inertia, friction):  # type: ignore[no-untyped-def]
+    """The voltage-driven motor: A = [[a11, a12], [a21, a22]] over (i, w) and its steady state
+    (i_ss, w_ss) under voltage u and load torque ``load``."""
+    a11 = -resistance / inductance
+    a12 = -kb / inductance
+    a21 = kb / inertia
+    a22 = -friction / inertia
+    den = resistance * friction + kb * kb
+    return a11, a12, a21, a22, (friction * u + kb * load) / den, (kb * u - resistance * load) / den
+
+
+@_jit
+def _angle(a11, a21, det, w_ss, y0, y1, e0, e1, tau):  # type: ignore[no-untyped-def]
+    """Rotor angle increment over tau of the voltage-driven motor whose deviation went from
+    (y0, y1) to (e0, e1): int w = w_ss tau + [A^-1 (y(tau) - y0)]_1."""
+    return w_ss * tau + (-a21 * (e0 - y0) + a11 * (e1 - y1)) / det
 
 
 @_jit
@@ -161,15 +180,9 @@ def motor_step(i, w, u, load, resistance, inductance, kb, inertia, friction, ima
 
     :return: current [A], rotor speed [rad/s] and rotor angle increment [rad] after ``h``
     """
-    a11 = -resistance / inductance
-    a12 = -kb / inductance
-    a21 = kb / inertia
-    a22 = -friction / inertia
+    a11, a12, a21, a22, i_ss, w_ss = _setup(u, load, resistance, inductance, kb, inertia, friction)
     s, m11, d2, q = _modes(a11, a12, a21, a22)
     det = a11 * a22 - a12 * a21
-    den = resistance * friction + kb * kb
-    i_ss = (friction * u + kb * load) / den  # steady state of the voltage-driven motor
-    w_ss = (kb * u - resistance * load) / den
     k = friction / inertia
     lim_in = imax * (1.0 - _LIMIT_TOL)
     tol = 1e-12 * h
@@ -231,8 +244,7 @@ def motor_step(i, w, u, load, resistance, inductance, kb, inertia, friction, ima
                 tc, e0, e1 = _crossing(s, m11, d2, q, a11, a12, a21, a22, y0, y1, i_ss, lim, rem, i_end, tol)
         if lim != 0.0:
             e0 = lim - i_ss
-        # angle: the integral of w = w_ss tau + [A^-1 (y(tau) - y0)]_1
-        th += w_ss * tc + (-a21 * (e0 - y0) + a11 * (e1 - y1)) / det
+        th += _angle(a11, a21, det, w_ss, y0, y1, e0, e1, tc)
         i = i_ss + e0
         w = w_ss + e1
         t += tc
@@ -241,25 +253,27 @@ def motor_step(i, w, u, load, resistance, inductance, kb, inertia, friction, ima
         y0 = i - i_ss  # finish the step voltage-driven and clip, rather than stop the clock
         y1 = w - w_ss
         e0, e1 = _free(s, m11, d2, q, a12, a21, y0, y1, rem)
-        th += w_ss * rem + (-a21 * (e0 - y0) + a11 * (e1 - y1)) / det
+        th += _angle(a11, a21, det, w_ss, y0, y1, e0, e1, rem)
         i = min(max(i_ss + e0, -imax), imax)
         w = w_ss + e1
     return i, w, th
 
 
 @_jit
-def motor_peak_inside(i, w, u, load, resistance, inductance, kb, inertia, friction, imax, h):  # type: ignore[no-untyped-def]
-    """Whether the voltage-driven current, starting inside the limit, stays inside it up to its
-    first extremum within ``h`` (the check the kernels' exact-ZOH fast path needs when the
-    current's slope changes sign over a step)."""
-    a11 = -resistance / inductance
-    a12 = -kb / inductance
-    a21 = kb / inertia
-    a22 = -friction / inertia
+def zoh_stays_inside(i, w, i_n, w_n, u, load, resistance, inductance, kb, inertia, friction, imax, h):  # type: ignore[no-untyped-def]
+    """Whether the unconstrained step from current i to i_n (speed w to w_n), starting inside the
+    limit, stayed inside it throughout, so the kernels may keep their exact zero-order hold.
+
+    For real modes the current's slope has at most one zero: inside at both ends with the slope
+    of one sign at both means monotone, hence inside; otherwise its one extremum is checked in
+    closed form. (Complex modes do not come here: they always take :func:`motor_step`.)
+    """
+    if abs(i_n) > imax:
+        return False
+    if (u - resistance * i - kb * w) * (u - resistance * i_n - kb * w_n) >= 0.0:
+        return True
+    a11, a12, a21, a22, i_ss, w_ss = _setup(u, load, resistance, inductance, kb, inertia, friction)
     s, m11, d2, q = _modes(a11, a12, a21, a22)
-    den = resistance * friction + kb * kb
-    i_ss = (friction * u + kb * load) / den
-    w_ss = (kb * u - resistance * load) / den
     te = _first_extremum(m11, d2, q, a11, a12, a21, a22, i - i_ss, w - w_ss, 0.0)
     if te >= h:
         return True

@@ -358,7 +358,7 @@ class TrackingCore:
         self._no_skip = np.zeros(n, dtype=np.bool_)
         self._kernel = K.step_serial if n == 1 else K.step_parallel
         noise = cfg["initial_noise"]
-        self._noise = np.array([noise["lateral"], noise["heading"], noise["speed"]])
+        self._noise = np.array([noise[k] for k in INITIAL_NOISE_KEYS])  # the kernel's order: lateral, heading, speed
         self._no_options = np.full(3, np.nan)
         self._plain = len(self.scenarios) == 1 and entries[0] is not None and not cfg["randomize"]
 

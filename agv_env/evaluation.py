@@ -32,13 +32,15 @@ class Predictor(Protocol):
                 deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
 
 
-def rollout(policy: Predictor, seeds: Sequence[int], **env_kwargs: Any) -> dict[str, Any]:
+def rollout(policy: Predictor, seeds: Sequence[int], fields: Sequence[str] = TRACE_FIELDS,
+            **env_kwargs: Any) -> dict[str, Any]:
     """One episode per seed, all in one :class:`agv_env.envs.TrackingVectorEnv`.
 
     :param policy: anything with the SB3 ``predict`` protocol, batched
     :param seeds: reset seed of each episode (sub-env i is reset with ``seeds[i]``)
+    :param fields: the info fields to record (default :data:`TRACE_FIELDS`; fewer is faster)
     :param env_kwargs: the env's keyword arguments (scenario, params, action_mode, horizon, ...)
-    :return: the info fields of :data:`TRACE_FIELDS` as (T + 1, N) arrays, row 0 at the reset
+    :return: the info ``fields`` as (T + 1, N) arrays, row 0 at the reset
         (rows after an episode ended repeat its last values), ``actions`` (T, N, 2), ``length``
         (N,) steps, ``terminated`` (N,), ``compute_s`` (T,) seconds per batched ``predict`` call,
         and the env's ``config``
@@ -49,15 +51,15 @@ def rollout(policy: Predictor, seeds: Sequence[int], **env_kwargs: Any) -> dict[
     env = TrackingVectorEnv(n, **env_kwargs)
     obs, info = env.reset(seed=[int(s) for s in seeds])
     steps = max(1, round(env.config["horizon"] * env.config["control_frequency"]))
-    out = {k: np.zeros((steps + 1, n)) for k in TRACE_FIELDS}
+    out = {k: np.zeros((steps + 1, n)) for k in fields}
     actions = np.zeros((steps, n, 2))
     compute = np.zeros(steps)
     alive = np.ones(n, dtype=np.bool_)
     length = np.full(n, steps)
     terminated_any = np.zeros(n, dtype=np.bool_)
     start = np.ones(n, dtype=np.bool_)
-    last = {k: np.asarray(info[k], dtype=float).copy() for k in TRACE_FIELDS}
-    for key in TRACE_FIELDS:
+    last = {k: np.asarray(info[k], dtype=float).copy() for k in fields}
+    for key in fields:
         out[key][0] = last[key]
     for k in range(steps):
         t0 = time.perf_counter()
@@ -66,7 +68,7 @@ def rollout(policy: Predictor, seeds: Sequence[int], **env_kwargs: Any) -> dict[
         start[:] = False
         act = np.asarray(act, dtype=np.float64).reshape(n, 2)
         obs, _, terminated, truncated, info = env.step(act)
-        for key in TRACE_FIELDS:
+        for key in fields:
             last[key] = np.where(alive, info[key], last[key])
             out[key][k + 1] = last[key]
         actions[k] = np.where(alive[:, None], act, actions[k - 1] if k else 0.0)
@@ -75,7 +77,7 @@ def rollout(policy: Predictor, seeds: Sequence[int], **env_kwargs: Any) -> dict[
         length[ended] = k + 1
         alive &= ~ended
         if not alive.any():
-            for key in TRACE_FIELDS:
+            for key in fields:
                 out[key] = out[key][:k + 2]
             actions, compute = actions[:k + 1], compute[:k + 1]
             break

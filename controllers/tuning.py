@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from agv_env.envs import TrackingVectorEnv
+from agv_env.evaluation import rollout
 from agv_env.metrics import thesis_itae
 from controllers import CONTROLLERS
 from controllers.base import ScriptedController
@@ -63,31 +63,21 @@ def rollout_costs(controller: ScriptedController, seeds: Sequence[int] | None = 
         raise ValueError(f"need one seed per gain row ({n}), got {len(seeds)}")
     kwargs = {**ENV_DEFAULTS, **env_kwargs, "action_mode": controller.action_mode,
               "control_frequency": 1.0 / controller.dt}
-    env = TrackingVectorEnv(n, **kwargs)
-    obs, info = env.reset(seed=seeds)
-    steps = max(1, round(env.config["horizon"] * env.config["control_frequency"]))
-    dt = 1.0 / env.config["control_frequency"]
+    controller.reset()
+    traces = rollout(controller, seeds, fields=("heading_error", "speed_error"), **kwargs)
+    cfg = traces["config"]
+    dt = 1.0 / cfg["control_frequency"]
+    steps = max(1, round(cfg["horizon"] * cfg["control_frequency"]))
+    rows = np.arange(steps + 1)[:, None]  # the whole horizon, also when every run ended early
+    failed = traces["terminated"]
+    after = rows > traces["length"][None, :]  # a failed run's errors count until it left the corridor
+    kept = traces["heading_error"].shape[0]
     heading = np.zeros((steps + 1, n))
     speed = np.zeros((steps + 1, n))
-    heading[0], speed[0] = info["heading_error"], info["speed_error"]
-    alive = np.ones(n, dtype=np.bool_)
-    ended = np.full(n, np.inf)
-    start = np.ones(n, dtype=np.bool_)
-    controller.reset()
-    for k in range(steps):
-        act, _ = controller.predict(obs, episode_start=start)
-        start[:] = False
-        obs, _, terminated, _, info = env.step(act)
-        heading[k + 1] = np.where(alive, info["heading_error"], 0.0)
-        speed[k + 1] = np.where(alive, info["speed_error"], 0.0)
-        failed = alive & terminated
-        if failed.any():
-            ended[failed] = (k + 1) * dt
-            alive &= ~failed
-            if not alive.any():  # the rest stays zero, as for any candidate that failed earlier
-                break
-    env.close()
-    t = np.arange(heading.shape[0]) * dt
+    heading[:kept] = np.where(after[:kept], 0.0, traces["heading_error"])
+    speed[:kept] = np.where(after[:kept], 0.0, traces["speed_error"])
+    ended = np.where(failed, traces["length"] * dt, np.inf)
+    t = rows[:, 0] * dt
     horizon = steps * dt
     cost = np.asarray(thesis_itae(t, heading, speed, terminated_at=ended, horizon=horizon))
     worst = float(thesis_itae(np.array([0.0, horizon]), np.zeros(2), np.zeros(2), terminated_at=0.0, horizon=horizon))

@@ -191,16 +191,21 @@ def save_checkpoint(run_dir: Path, model: Any) -> Path:
     steps = int(model.num_timesteps)
     folder = run_dir / "checkpoints" / f"{steps:012d}"
     folder.mkdir(parents=True, exist_ok=True)
-    with atomic_path(folder / "model.zip") as tmp:  # the temporary keeps the .zip suffix SB3 wants
-        model.save(tmp)
+    _save(folder, model)
     venv = model.get_env()
-    with atomic_path(folder / "vecnormalize.pkl") as tmp:
-        venv.save(str(tmp))
     write_json_atomic(folder / "state.json", {"num_timesteps": steps, "rng": _rng_state(venv)})
     write_json_atomic(run_dir / "latest.json", {"checkpoint": folder.name, "num_timesteps": steps})
     for old in sorted((run_dir / "checkpoints").iterdir())[:-KEEP_CHECKPOINTS]:  # only after latest.json moved on
         shutil.rmtree(old, ignore_errors=True)
     return folder
+
+
+def _save(folder: Path, model: Any) -> None:
+    """``model.zip`` (policy and optimizer) and ``vecnormalize.pkl``, each written atomically."""
+    with atomic_path(folder / "model.zip") as tmp:  # the temporary keeps the .zip suffix SB3 wants
+        model.save(tmp)
+    with atomic_path(folder / "vecnormalize.pkl") as tmp:
+        model.get_env().save(str(tmp))
 
 
 def latest_checkpoint(run_dir: Path) -> Path | None:
@@ -291,10 +296,7 @@ def train(args: TrainArgs, resume: str | Path | None = None) -> Path:
             save_checkpoint(run_dir, model)
             raise
     save_checkpoint(run_dir, model)
-    with atomic_path(run_dir / "model.zip") as tmp:
-        model.save(tmp)
-    with atomic_path(run_dir / "vecnormalize.pkl") as tmp:
-        env.save(str(tmp))
+    _save(run_dir, model)
     return run_dir
 
 
@@ -321,27 +323,19 @@ class TrainedPolicy:
     like STSMC (``agv_env.evaluation.rollout``, SB3's ``evaluate_policy``).
 
     :param model: the SB3 model
-    :param obs_rms: VecNormalize's observation statistics (None: no normalization)
-    :param clip_obs: VecNormalize's clip of normalized observations
-    :param epsilon: VecNormalize's epsilon
+    :param normalization: the run's VecNormalize (its statistics; None: no normalization)
     :param action_mode: the action mode it was trained for
     """
 
-    def __init__(self, model: Any, obs_rms: Any, clip_obs: float, epsilon: float, action_mode: str) -> None:
+    def __init__(self, model: Any, normalization: Any, action_mode: str) -> None:
         self.model = model
-        self.obs_rms = obs_rms
-        self.clip_obs = float(clip_obs)
-        self.epsilon = float(epsilon)
+        self.normalization = normalization
         self.action_mode = action_mode
 
     def normalize(self, observation: np.ndarray) -> np.ndarray:
-        """VecNormalize's transform of raw observations (float32, as it returns them)."""
+        """VecNormalize's own transform of raw observations."""
         obs = np.asarray(observation, dtype=np.float32)
-        if self.obs_rms is None:
-            return obs
-        out = np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon), -self.clip_obs,
-                      self.clip_obs)
-        return out.astype(np.float32)
+        return obs if self.normalization is None else self.normalization.normalize_obs(obs)
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
@@ -365,14 +359,12 @@ def load_policy(path: str | Path) -> TrainedPolicy:
         raise ValueError(f"no model.zip in {str(folder)!r} (a run folder or a folder with model.zip and "
                          "vecnormalize.pkl)")
     model = PPO.load(model_path, device="cpu")
-    obs_rms, clip, eps = None, 10.0, 1e-8
+    stats = None
     if stats_path.is_file():
         with open(stats_path, "rb") as fh:
             stats = pickle.load(fh)  # VecNormalize pickles itself without its venv
-        obs_rms = stats.obs_rms if stats.norm_obs else None
-        clip, eps = stats.clip_obs, stats.epsilon
     mode = "voltage"
     args_file = folder / "args.json"
     if args_file.is_file():
         mode = json.loads(args_file.read_text()).get("action_mode", mode)
-    return TrainedPolicy(model, obs_rms, clip, eps, mode)
+    return TrainedPolicy(model, stats, mode)
