@@ -1,12 +1,15 @@
 # Two entry points that do all set-up on a fresh machine:
-#   make bench  - the main job: the benchmark on shipped defaults
+#   make bench  - the main job: agv bench (every controller, PPO included, on every scenario) on
+#                 shipped defaults, into benchmarks/results/bench/ (replaced on each run), and
+#                 agv reproduce (the thesis's tables) into benchmarks/results/reproduce/
 #   make test   - the test suite (ruff, mypy, pytest)
+# and: make perf (the speed benchmarks), make reproduce (the thesis's tables)
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: bench test lint install clean
+.PHONY: bench perf reproduce test lint install clean
 
 $(STAMP): pyproject.toml Makefile
 	$(PY) -m venv $(VENV)
@@ -19,6 +22,13 @@ $(STAMP): pyproject.toml Makefile
 install: $(STAMP)
 
 bench: $(STAMP)
+	$(BIN)/agv bench --out benchmarks/results/bench --force
+	$(BIN)/agv reproduce --out benchmarks/results/reproduce --force --quiet
+
+reproduce: $(STAMP)
+	$(BIN)/agv reproduce --out benchmarks/results/reproduce --force
+
+perf: $(STAMP)
 	$(BIN)/python benchmarks/bench_env.py
 	$(BIN)/python benchmarks/bench_tuning.py
 	$(BIN)/python benchmarks/controller_report.py

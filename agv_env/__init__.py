@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from agv_env.core import ACTION_MODES, SCENARIO_NAMES, TYRE_MODELS, default_config
+from agv_env.core import ACTION_MODES, SCENARIO_NAMES, TYRE_MODELS, default_config, make_config
 from agv_env.dynamics import error_model
 from agv_env.layout import INFO_FIELDS, OBS_FIELDS, OBS_INDEX, REWARD_TERMS
 from agv_env.params import MotorParams, VehicleParams
@@ -55,4 +55,5 @@ __all__ = [
     "VehicleParams",
     "default_config",
     "error_model",
+    "make_config",
 ]

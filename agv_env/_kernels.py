@@ -85,6 +85,9 @@ from agv_env.layout import (
     R_VD,
     R_X,
     R_Y,
+    REWARD_HEADING_SCALE,
+    REWARD_LATERAL_SCALE,
+    REWARD_SPEED_SCALE,
     S_A0,
     S_A1,
     S_DELTA,
@@ -480,12 +483,15 @@ def _step_impl(state, params, bank, meta, cfg, action, skip, obs, out, flags):  
         s[S_A1] = a1
         rw = out[i]
         if finite:
-            rw[r0 + W_LAT] = -cfg[w0 + W_LAT] * e_lat * e_lat
-            e_psi, e_v = o[L.O_HEADING_ERROR], o[L.O_SPEED_ERROR]  # float32: a product, not ** 2, is
-            rw[r0 + W_HEAD] = -cfg[w0 + W_HEAD] * e_psi * e_psi  # typed alike compiled and interpreted
-            rw[r0 + W_SPEED] = -cfg[w0 + W_SPEED] * e_v * e_v
-            rw[r0 + W_EFFORT] = -cfg[w0 + W_EFFORT] * (a0 * a0 + a1 * a1)
-            rw[r0 + W_RATE] = -cfg[w0 + W_RATE] * (da0 * da0 + da1 * da1)
+            # each term in [-w, 0] (see layout.REWARD_TERMS); float64 from the float32 observation
+            q_lat = min(abs(e_lat) / REWARD_LATERAL_SCALE, 1.0)
+            q_psi = float(o[L.O_HEADING_ERROR]) / REWARD_HEADING_SCALE
+            q_v = min(abs(float(o[L.O_SPEED_ERROR])) / REWARD_SPEED_SCALE, 1.0)
+            rw[r0 + W_LAT] = -cfg[w0 + W_LAT] * q_lat * q_lat
+            rw[r0 + W_HEAD] = -cfg[w0 + W_HEAD] * min(q_psi * q_psi, 1.0)
+            rw[r0 + W_SPEED] = -cfg[w0 + W_SPEED] * q_v * q_v
+            rw[r0 + W_EFFORT] = -cfg[w0 + W_EFFORT] * 0.5 * (a0 * a0 + a1 * a1)
+            rw[r0 + W_RATE] = -cfg[w0 + W_RATE] * 0.25 * (abs(da0) + abs(da1))  # total variation of a
             rw[r0 + W_ALIVE] = cfg[w0 + W_ALIVE]
         else:
             for j in range(r0, r0 + N_REWARD):

@@ -61,13 +61,14 @@ def default_config() -> dict[str, Any]:
         "obs_noise": None,  # None | std for every field | {obs field: std}, in the field's unit
         "initial_noise": {"lateral": 0.1, "heading": 0.02, "speed": 0.5},  # uniform +- [m, rad, m/s]
         "preview_times": (0.0, 0.25, 0.5, 0.75, 1.0),  # curvature preview ahead [s]
-        "reward_weights": {  # reward = sum of the named terms, each weight * term
-            "lateral": 1.0,  # * -(lateral error)^2 [1/m^2]
-            "heading": 10.0,  # * -(heading error)^2 [1/rad^2]
-            "speed": 0.1,  # * -(speed error)^2 [s^2/m^2]
-            "effort": 0.01,  # * -|action|^2 (normalized action)
-            "rate": 0.1,  # * -|action - previous action|^2
-            "alive": 1.0,  # * 1 per step not terminated
+        "reward_weights": {  # reward = sum of the named terms, each weight * a term in [-1, 0] (alive: +1)
+            "lateral": 0.6,  # * -min(1, |lateral error| / 2 m)^2
+            "heading": 0.1,  # * -(heading error / pi rad)^2
+            "speed": 0.1,  # * -min(1, |speed error| / 5 m/s)^2
+            "effort": 0.01,  # * -|action|^2 / 2 (normalized action)
+            "rate": 0.1,  # * -|action - previous action|_1 / 4: the total variation of the action
+            "alive": 1.0,  # * 1 per step not terminated; above the other weights' sum, so a step on
+            #                the path is always worth more than leaving the corridor
         },
         "scenario_options": {},  # options of the scenario (also plain keywords); for a list {name: {options}}
     }

@@ -19,6 +19,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from agv_env.layout import M_CORRIDOR
 from agv_env.metrics import episode_metrics
 
 __all__ = ["Predictor", "episode_table", "rollout"]
@@ -42,14 +43,15 @@ def rollout(policy: Predictor, seeds: Sequence[int], fields: Sequence[str] = TRA
     :param env_kwargs: the env's keyword arguments (scenario, params, action_mode, horizon, ...)
     :return: the info ``fields`` as (T + 1, N) arrays, row 0 at the reset
         (rows after an episode ended repeat its last values), ``actions`` (T, N, 2), ``length``
-        (N,) steps, ``terminated`` (N,), ``compute_s`` (T,) seconds per batched ``predict`` call,
-        and the env's ``config``
+        (N,) steps, ``terminated`` (N,), ``corridor`` (N,) half-width of each episode's corridor
+        [m], ``compute_s`` (T,) seconds per batched ``predict`` call, and the env's ``config``
     """
     from agv_env.envs import TrackingVectorEnv
 
     n = len(seeds)
     env = TrackingVectorEnv(n, **env_kwargs)
     obs, info = env.reset(seed=[int(s) for s in seeds])
+    corridor = env._core.meta[:, M_CORRIDOR].copy()
     steps = max(1, round(env.config["horizon"] * env.config["control_frequency"]))
     out = {k: np.zeros((steps + 1, n)) for k in fields}
     actions = np.zeros((steps, n, 2))
@@ -82,7 +84,8 @@ def rollout(policy: Predictor, seeds: Sequence[int], fields: Sequence[str] = TRA
             actions, compute = actions[:k + 1], compute[:k + 1]
             break
     env.close()
-    return {**out, "actions": actions, "length": length, "terminated": terminated_any, "compute_s": compute,
+    return {**out, "actions": actions, "length": length, "terminated": terminated_any, "corridor": corridor,
+            "compute_s": compute,
             "config": env.config}
 
 

@@ -9,6 +9,8 @@ compile time.
 
 from __future__ import annotations
 
+import math
+
 # --- state S[i, :] -------------------------------------------------------------------------
 S_X, S_Y, S_PSI, S_VY, S_R, S_VX = 0, 1, 2, 3, 4, 5  # pose [m, m, rad], body velocities [m/s, rad/s, m/s]
 S_K = 6  # control steps since reset [-]
@@ -111,6 +113,12 @@ N_REWARD = len(REWARD_TERMS)
 REWARD_INDEX: dict[str, int] = {name: i for i, name in enumerate(REWARD_TERMS)}
 W_LAT, W_HEAD, W_SPEED = REWARD_INDEX["lateral"], REWARD_INDEX["heading"], REWARD_INDEX["speed"]
 W_EFFORT, W_RATE, W_ALIVE = REWARD_INDEX["effort"], REWARD_INDEX["rate"], REWARD_INDEX["alive"]
+# each tracking term is its error over a scale, squared, capped at 1, so every term lies in
+# [-weight, 0] and a step kept on the path is always worth more than leaving it (see core.py); the
+# scales are the same in every scenario, so a reward means the same on every path of a mix
+REWARD_LATERAL_SCALE = 2.0  # [m]
+REWARD_HEADING_SCALE = math.pi  # [rad]: the largest wrapped heading error
+REWARD_SPEED_SCALE = 5.0  # [m/s]: the speed term saturates beyond this error
 # output row out[i, :]: the info fields, then the reward terms, then the reward
 OUT_REWARD0 = N_INFO
 OUT_REWARD = N_INFO + N_REWARD

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from train.cli import main
+from train.ppo import SHIPPED_FILES
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["--n-envs", "8", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2", "--horizon", "2",
@@ -39,6 +40,13 @@ def test_ppo_smoke_run_saves_loads_and_predicts(tmp_path: Path) -> None:
     assert json.loads((run / "latest.json").read_text())["num_timesteps"] == 1024
     assert (run / "eval" / "evaluations.npz").exists() and any((run / "tb").rglob("events.out.tfevents.*"))
     assert not [p for p in run.rglob(".*") if p.is_file()]  # no temporaries left
+    record = json.loads((run / "training.json").read_text())
+    assert record["command"].startswith("agv train ") and "--total-timesteps 1024" in record["command"]
+    assert record["num_timesteps"] == 1024 and record["wall_s"] > 0 and record["machine"]["cpu_count"] >= 1
+    assert (run / "curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["export", str(run), str(tmp_path / "shipped")]) == 0
+    assert sorted(p.name for p in (tmp_path / "shipped").iterdir()) == sorted(SHIPPED_FILES)
+    assert main(["export", str(tmp_path / "shipped" / "none"), str(tmp_path / "x")]) == 2
     venv = VecNormalize.load(str(run / "vecnormalize.pkl"), TrackingVecEnv(2, scenario="circle", horizon=2.0))
     venv.training = False
     model = PPO.load(run / "model.zip", device="cpu")
@@ -102,6 +110,41 @@ def test_sigkilled_run_resumes_to_the_requested_timesteps(tmp_path: Path) -> Non
 
     assert PPO.load(run / "model.zip", device="cpu").num_timesteps == 8192
     assert len(list((run / "checkpoints").iterdir())) <= 2
+    record = json.loads((run / "training.json").read_text())
+    assert record["resumed"] and record["wall_s"] > 0  # the wall time of both sessions
+
+
+@pytest.mark.parametrize("mode", ["voltage", "setpoint"])
+def test_default_policy_loads_offline_and_predicts_like_sb3(mode: str) -> None:
+    import pickle
+
+    from stable_baselines3 import PPO
+
+    from agv_env.sb3 import TrackingVecEnv
+    from train.ppo import POLICIES_DIR, load_default_policy
+
+    policy = load_default_policy(action_mode=mode)
+    assert policy.action_mode == mode
+    folder = POLICIES_DIR / mode
+    record = json.loads((folder / "training.json").read_text())
+    assert record["command"].startswith("agv train") and record["wall_s"] <= 15 * 60 and record["seed"] == 0
+    assert "random_road" in record["args"]["scenario"] and len(record["args"]["scenario"]) > 1
+    assert record["args"]["randomize"] and record["args"]["action_mode"] == mode
+    assert (folder / "curve.png").read_bytes()[:4] == b"\x89PNG"
+    assert sum(p.stat().st_size for p in folder.iterdir()) < 2_000_000  # small enough to ship
+    model = PPO.load(folder / "model.zip", device="cpu")
+    with open(folder / "vecnormalize.pkl", "rb") as fh:
+        stats = pickle.load(fh)
+    venv = TrackingVecEnv(6, scenario=["random_road", "circle"], action_mode=mode, randomize=True)
+    venv.seed(3)
+    obs = venv.reset()
+    for _ in range(20):
+        ours, _ = policy.predict(obs)
+        sb3, _ = model.predict(stats.normalize_obs(obs), deterministic=True)
+        np.testing.assert_array_equal(ours, sb3)
+        obs, *_ = venv.step(ours)
+    with pytest.raises(ValueError, match="no default policy for action_mode 'ideal'"):
+        load_default_policy(action_mode="ideal")
 
 
 def test_bench_train_smoke(tmp_path: Path) -> None:

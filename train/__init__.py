@@ -1,1 +1,6 @@
-"""PPO training, evaluation and the benchmark CLI. Depends on agv_env and controllers."""
+"""Training, benchmarking and the ``agv`` command line: PPO (``train.ppo``), the benchmark
+(``train.bench``), the thesis reproduction (``train.reproduce``) and videos (``train.play``)."""
+
+from train.ppo import load_default_policy, load_policy
+
+__all__ = ["load_default_policy", "load_policy"]

@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import shlex
 import sys
@@ -37,6 +38,15 @@ def _seed_list(text: str) -> list[int]:
     if not seeds:
         raise argparse.ArgumentTypeError("give at least one seed")
     return seeds
+
+
+# commands whose module gives the description (its docstring), add_arguments(parser) and main(ns, argv)
+SUBCOMMANDS = {
+    "train": ("train.ppo", "train PPO (stable-baselines3) on the envs, with checkpoints and --resume"),
+    "bench": ("train.bench", "the benchmark: every controller on every scenario, with rliable statistics"),
+    "reproduce": ("train.reproduce", "the thesis's Tables 4.4 and 4.5 beside the project's figures"),
+    "play": ("train.play", "render a controller driving a scenario to a video (or a window)"),
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -74,12 +84,16 @@ def build_parser() -> argparse.ArgumentParser:
                       help=f"folder of user presets (default: $AGV_PRESETS_DIR or {user_presets_dir()}); never "
                            "the installed package")
     tune.add_argument("--quiet", action="store_true", help="no per-generation progress")
-    from train.ppo import __doc__ as train_doc
-    from train.ppo import add_arguments
-
-    train = sub.add_parser("train", help="train PPO (stable-baselines3) on the envs, with checkpoints and --resume",
-                           description=train_doc, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(train)
+    for name, (module, summary) in SUBCOMMANDS.items():
+        mod = importlib.import_module(module)
+        cmd = sub.add_parser(name, help=summary, description=mod.__doc__,
+                             formatter_class=argparse.RawDescriptionHelpFormatter)
+        mod.add_arguments(cmd)
+    export = sub.add_parser("export", help="copy a finished run's policy files (to ship it, e.g. into "
+                            "train/policies/voltage)")
+    export.add_argument("run_dir", help="a finished agv train run folder")
+    export.add_argument("dest", help="folder to copy model.zip, vecnormalize.pkl, args.json, training.json and "
+                        "curve.png to")
     return parser
 
 
@@ -143,10 +157,17 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "tune":
         return cmd_tune(args, argv)
-    if args.command == "train":
-        from train.ppo import main as train_main
+    if args.command in SUBCOMMANDS:
+        return int(importlib.import_module(SUBCOMMANDS[args.command][0]).main(args, argv))
+    if args.command == "export":
+        from train.ppo import export_policy
 
-        return train_main(args)
+        try:
+            print(f"exported -> {export_policy(args.run_dir, args.dest)}")
+        except ValueError as exc:
+            print(f"agv export: error: {exc}", file=sys.stderr)
+            return 2
+        return 0
     return 2  # pragma: no cover - argparse rejects unknown commands
 
 

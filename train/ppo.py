@@ -45,6 +45,9 @@ class TrainArgs:
     """domain randomization of the vehicle at every reset (mass, yaw inertia, cornering stiffness)"""
     horizon: float = 20.0
     """episode length [s]"""
+    env_options: dict[str, Any] = field(default_factory=dict)
+    """more env keyword arguments (JSON on the command line), e.g. scenario_weights, scenario_options,
+    initial_noise, reward_weights, params"""
     total_timesteps: int = 1_000_000
     """env steps to train for, all sub-envs together"""
     n_envs: int = 64
@@ -52,7 +55,9 @@ class TrainArgs:
     seed: int = 0
     """seed of everything: Python, numpy, torch and the envs"""
     learning_rate: float = 3e-4
-    """Adam step size"""
+    """Adam step size (at the start, with lr_schedule linear)"""
+    lr_schedule: str = "linear"
+    """constant, or linear: decays to 0 at total_timesteps (keeps the late updates from undoing the policy)"""
     n_steps: int = 128
     """steps per sub-env per rollout (a rollout is n_steps * n_envs transitions)"""
     batch_size: int = 2048
@@ -81,6 +86,19 @@ class TrainArgs:
     """show a progress bar (tqdm / rich)"""
 
 
+LR_SCHEDULES = ("constant", "linear")
+
+
+class LinearSchedule:
+    """SB3 schedule: ``start`` times the progress remaining (1 at the start, 0 at the end)."""
+
+    def __init__(self, start: float) -> None:
+        self.start = start
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.start * progress_remaining
+
+
 KEEP_CHECKPOINTS = 2  # the newest ones; older checkpoints are deleted
 EVAL_SEED = 1_000_000  # held-aside roads: training sub-envs are seeded from seed .. seed + n_envs - 1
 
@@ -103,7 +121,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     for f in dataclasses.fields(TrainArgs):
         flag = "--" + f.name.replace("_", "-")
         default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
-        if isinstance(default, bool):
+        if isinstance(default, dict):
+            parser.add_argument(flag, type=json.loads, default=None, help=f"{docs[f.name]} (default: {default})")
+        elif isinstance(default, bool):
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=docs[f.name])
         elif isinstance(default, list):
             kind = type(default[0]) if default else str
@@ -138,6 +158,8 @@ def args_from_namespace(ns: argparse.Namespace) -> TrainArgs:
 def validate(args: TrainArgs) -> None:
     from agv_env import ACTION_MODES, SCENARIO_NAMES
 
+    if args.lr_schedule not in LR_SCHEDULES:
+        raise ValueError(f"unknown lr_schedule {args.lr_schedule!r}; valid choices: {', '.join(LR_SCHEDULES)}")
     if args.action_mode not in ACTION_MODES:
         raise ValueError(f"unknown action_mode {args.action_mode!r}; valid choices: {', '.join(ACTION_MODES)}")
     for name in args.scenario:
@@ -149,12 +171,24 @@ def validate(args: TrainArgs) -> None:
             raise ValueError(f"{name} must be >= 1, got {getattr(args, name)}")
     if args.batch_size > args.n_steps * args.n_envs:
         raise ValueError(f"batch_size ({args.batch_size}) must be <= n_steps * n_envs ({args.n_steps * args.n_envs})")
+    if not isinstance(args.env_options, dict):
+        raise ValueError(f"env_options must be a JSON object of env keyword arguments, got {args.env_options!r}")
+    taken = sorted(set(args.env_options) & set(OWN_ENV_KEYS))
+    if taken:
+        raise ValueError(f"env_options may not set {taken}: they have their own fields ({', '.join(OWN_ENV_KEYS)})")
+    from agv_env import make_config
+
+    make_config(env_kwargs(args))  # a bad key or value raises ValueError naming it
+
+
+OWN_ENV_KEYS = ("scenario", "action_mode", "randomize", "horizon")
 
 
 def env_kwargs(args: TrainArgs) -> dict[str, Any]:
+    """The env keyword arguments of a run (training and evaluation envs alike)."""
     scenario: Any = args.scenario[0] if len(args.scenario) == 1 else list(args.scenario)
     return {"scenario": scenario, "action_mode": args.action_mode, "randomize": True if args.randomize else None,
-            "horizon": args.horizon}
+            "horizon": args.horizon, **args.env_options}
 
 
 def run_name(args: TrainArgs) -> str:
@@ -185,15 +219,16 @@ def _restore_rng_state(state: dict[str, Any], venv: Any) -> None:
         venv.venv._rngs = rngs
 
 
-def save_checkpoint(run_dir: Path, model: Any) -> Path:
-    """Model (with its optimizer), VecNormalize statistics, timestep count and RNG states, each
-    file written atomically; ``state.json`` last, then ``latest.json`` points at it."""
+def save_checkpoint(run_dir: Path, model: Any, wall_s: float = 0.0) -> Path:
+    """Model (with its optimizer), VecNormalize statistics, timestep count, training wall time so
+    far [s] and RNG states, each file written atomically; ``state.json`` last, then
+    ``latest.json`` points at it."""
     steps = int(model.num_timesteps)
     folder = run_dir / "checkpoints" / f"{steps:012d}"
     folder.mkdir(parents=True, exist_ok=True)
     _save(folder, model)
     venv = model.get_env()
-    write_json_atomic(folder / "state.json", {"num_timesteps": steps, "rng": _rng_state(venv)})
+    write_json_atomic(folder / "state.json", {"num_timesteps": steps, "wall_s": wall_s, "rng": _rng_state(venv)})
     write_json_atomic(run_dir / "latest.json", {"checkpoint": folder.name, "num_timesteps": steps})
     for old in sorted((run_dir / "checkpoints").iterdir())[:-KEEP_CHECKPOINTS]:  # only after latest.json moved on
         shutil.rmtree(old, ignore_errors=True)
@@ -218,7 +253,7 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     return folder if (folder / "state.json").exists() else None
 
 
-def _callbacks(run_dir: Path, args: TrainArgs, eval_env: Any) -> list[Any]:
+def _callbacks(run_dir: Path, args: TrainArgs, eval_env: Any, clock: Any) -> list[Any]:
     from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
     class Checkpoint(BaseCallback):  # type: ignore[misc]
@@ -233,21 +268,33 @@ def _callbacks(run_dir: Path, args: TrainArgs, eval_env: Any) -> list[Any]:
 
         def _on_rollout_start(self) -> None:
             if self.model.num_timesteps - self.last >= args.checkpoint_every:
-                save_checkpoint(run_dir, self.model)
+                save_checkpoint(run_dir, self.model, clock())
                 self.last = int(self.model.num_timesteps)
 
         def _on_step(self) -> bool:
             return True
 
-    evaluate = EvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
+    class SameEpisodes(EvalCallback):  # type: ignore[misc]
+        """Every evaluation on the same held-aside episodes (reseeded), so the curve compares
+        policies, not draws of roads and initial errors."""
+
+        def _on_step(self) -> bool:
+            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+                self.eval_env.seed(EVAL_SEED)
+            return bool(super()._on_step())
+
+    evaluate = SameEpisodes(eval_env, n_eval_episodes=args.eval_episodes,
                             eval_freq=max(1, args.eval_every // args.n_envs), log_path=str(run_dir / "eval"),
                             best_model_save_path=None, deterministic=True, verbose=0)
     return [Checkpoint(), evaluate]
 
 
 # --- the run ----------------------------------------------------------------------------------
-def train(args: TrainArgs, resume: str | Path | None = None) -> Path:
-    """Train (or resume) a run; returns its folder."""
+def train(args: TrainArgs, resume: str | Path | None = None, command: str | None = None) -> Path:
+    """Train (or resume) a run; returns its folder.
+
+    :param command: the command line that started it, recorded in ``training.json``
+    """
     from stable_baselines3 import PPO
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
@@ -276,36 +323,100 @@ def train(args: TrainArgs, resume: str | Path | None = None) -> Path:
     eval_raw.seed(EVAL_SEED)
     # ------------------------------------------------------------------------------------------
 
+    wall0 = 0.0
     if ckpt is None:
         env = VecNormalize(venv, gamma=args.gamma)
-        model = PPO("MlpPolicy", env, learning_rate=args.learning_rate, n_steps=args.n_steps,
+        lr = LinearSchedule(args.learning_rate) if args.lr_schedule == "linear" else args.learning_rate
+        model = PPO("MlpPolicy", env, learning_rate=lr, n_steps=args.n_steps,
                     batch_size=args.batch_size, n_epochs=args.n_epochs, gamma=args.gamma, gae_lambda=args.gae_lambda,
                     clip_range=args.clip_range, ent_coef=args.ent_coef, seed=args.seed, device="cpu",
                     policy_kwargs={"net_arch": list(args.net_arch)}, tensorboard_log=str(run_dir / "tb"), verbose=0)
     else:
         env = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
         model = PPO.load(ckpt / "model.zip", env=env, device="cpu", tensorboard_log=str(run_dir / "tb"))
-        _restore_rng_state(json.loads((ckpt / "state.json").read_text())["rng"], env)
+        state = json.loads((ckpt / "state.json").read_text())
+        _restore_rng_state(state["rng"], env)
+        wall0 = float(state.get("wall_s", 0.0))
+    start = time.perf_counter()
+
+    def clock() -> float:  # training wall time over every session of the run [s]
+        return wall0 + time.perf_counter() - start
+
     eval_env = VecNormalize(VecMonitor(eval_raw), training=False, norm_reward=False, gamma=args.gamma)
     remaining = args.total_timesteps - int(model.num_timesteps)
     if remaining > 0:
         try:
-            model.learn(remaining, callback=_callbacks(run_dir, args, eval_env), reset_num_timesteps=ckpt is None,
-                        tb_log_name="ppo", progress_bar=args.progress_bar)
+            model.learn(remaining, callback=_callbacks(run_dir, args, eval_env, clock),
+                        reset_num_timesteps=ckpt is None, tb_log_name="ppo", progress_bar=args.progress_bar)
         except KeyboardInterrupt:  # Ctrl-C: keep what was learned since the last checkpoint too
-            save_checkpoint(run_dir, model)
+            save_checkpoint(run_dir, model, clock())
             raise
-    save_checkpoint(run_dir, model)
+    save_checkpoint(run_dir, model, clock())
     _save(run_dir, model)
+    write_json_atomic(run_dir / "training.json", training_record(args, model, clock(), ckpt is not None, command))
+    plot_curve(run_dir)
     return run_dir
 
 
-def main(ns: argparse.Namespace) -> int:
+def training_record(args: TrainArgs, model: Any, wall_s: float, resumed: bool, command: str | None) -> dict[str, Any]:
+    """What produced a run: the command, seed, timesteps, wall time and the machine."""
+    import os
+    import platform
+
+    import stable_baselines3
+    import torch
+
+    return {"command": command,
+            "args": dataclasses.asdict(args), "seed": args.seed, "num_timesteps": int(model.num_timesteps),
+            "wall_s": round(wall_s, 1), "resumed": resumed,
+            "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+                        "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
+                        "python": platform.python_version(), "torch": torch.__version__,
+                        "stable_baselines3": stable_baselines3.__version__},
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+
+
+def plot_curve(run_dir: Path) -> Path | None:
+    """``curve.png``: the evaluation return and episode length on held-aside roads against
+    timesteps (from the evaluation callback's ``eval/evaluations.npz``); None without matplotlib
+    or evaluations."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    path = run_dir / "eval" / "evaluations.npz"
+    if not path.is_file():
+        return None
+    data = np.load(path)
+    steps, ret, length = data["timesteps"], data["results"], data["ep_lengths"]
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
+    ax1.plot(steps, ret.mean(axis=1), color="C0")
+    ax1.fill_between(steps, ret.min(axis=1), ret.max(axis=1), color="C0", alpha=0.2)
+    ax1.set_ylabel("evaluation return")
+    ax1.set_title(f"PPO on held-aside episodes ({ret.shape[1]} per point: mean, min-max)", fontsize=9)
+    ax2.plot(steps, length.mean(axis=1), color="C1")
+    ax2.set_ylabel("episode length [steps]")
+    ax2.set_xlabel("env steps")
+    fig.tight_layout()
+    out = run_dir / "curve.png"
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)
+    return out
+
+
+def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
+    import shlex
+
+    command = None if argv is None else "agv " + shlex.join(argv)
     try:
         if ns.resume:
-            run_dir = train(TrainArgs(), resume=ns.resume)
+            run_dir = train(TrainArgs(), resume=ns.resume, command=command)
         else:
-            run_dir = train(args_from_namespace(ns))
+            run_dir = train(args_from_namespace(ns), command=command)
     except ValueError as exc:
         print(f"agv train: error: {exc}", file=sys.stderr)
         return 2
@@ -368,3 +479,40 @@ def load_policy(path: str | Path) -> TrainedPolicy:
     if args_file.is_file():
         mode = json.loads(args_file.read_text()).get("action_mode", mode)
     return TrainedPolicy(model, stats, mode)
+
+
+POLICIES_DIR = Path(__file__).parent / "policies"
+SHIPPED_FILES = ("model.zip", "vecnormalize.pkl", "args.json", "training.json", "curve.png")
+
+
+def default_policy_modes() -> tuple[str, ...]:
+    """The action modes a default policy ships for."""
+    return tuple(sorted(p.name for p in POLICIES_DIR.iterdir() if (p / "model.zip").is_file())) \
+        if POLICIES_DIR.is_dir() else ()
+
+
+def load_default_policy(action_mode: str = "voltage") -> TrainedPolicy:
+    """The shipped PPO policy for ``action_mode`` (trained by ``agv train``; its command, seed,
+    wall time, machine and learning curve lie beside it in ``train/policies/<mode>/``), as a
+    predictor with the controllers' ``predict``. CPU only, no network.
+
+    :param action_mode: ``"voltage"`` or ``"setpoint"``
+    """
+    modes = default_policy_modes()
+    if action_mode not in modes:
+        raise ValueError(f"no default policy for action_mode {action_mode!r}; shipped: {', '.join(modes) or 'none'}")
+    return load_policy(POLICIES_DIR / action_mode)
+
+
+def export_policy(run_dir: str | Path, dest: str | Path) -> Path:
+    """Copy a finished run's :data:`SHIPPED_FILES` into ``dest`` (each atomically), e.g.
+    ``train/policies/voltage`` to ship it as the default policy of its mode."""
+    src, out = Path(run_dir), Path(dest)
+    missing = [f for f in SHIPPED_FILES if not (src / f).is_file()]
+    if missing:
+        raise ValueError(f"{str(src)!r} is not a finished run: missing {', '.join(missing)}")
+    out.mkdir(parents=True, exist_ok=True)
+    for name in SHIPPED_FILES:
+        with atomic_path(out / name) as tmp:
+            shutil.copyfile(src / name, tmp)
+    return out

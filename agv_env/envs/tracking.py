@@ -139,10 +139,16 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     v_max is 1.5 x the drive motor's no-load vehicle speed (69 m/s with the shipped motor).
 
     ## Rewards
-    A weighted sum of named terms, each reported in ``info["rewards"]``: ``lateral``
-    -(e_lat)^2, ``heading`` -(e_psi)^2, ``speed`` -(e_v)^2, ``effort`` -|a|^2, ``rate``
-    -|a - a_prev|^2 and ``alive`` +1, times the weights of ``reward_weights``
-    (default 1, 10, 0.1, 0.01, 0.1, 1).
+    A weighted sum of named terms, each reported in ``info["rewards"]``, each a number in [-1, 0]
+    times its weight of ``reward_weights`` (default in parentheses): ``lateral``
+    -min(1, |e_lat| / 2 m)^2 (0.6), ``heading`` -(e_psi / pi)^2 (0.1), ``speed``
+    -min(1, |e_v| / 5 m/s)^2 (0.1), ``effort`` -|a|^2 / 2 (0.01), ``rate`` -|a - a_prev|_1 / 4,
+    the total variation of the normalized action (0.1), and ``alive`` +1 per step (1).
+    Why: the return of the lateral term is the episode's lateral mean square error, the
+    quantity the benchmark ranks; the rate term is its steering total variation; and as the
+    alive bonus exceeds the sum of the penalties, every step kept inside the corridor earns more
+    than terminating, so no policy gains by leaving the path (a policy under unbounded quadratic
+    penalties learns to leave when far off).
 
     ## Starting State
     On the reference's start point with the scenario's initial heading and the reference speed,
@@ -176,7 +182,8 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     ## Version History
     * v0: Initial version. Since 0.1.0 of the core v2: a reference per vehicle (``random_road``,
       scenario lists), no registered step limit (``horizon`` is the episode length), the current
-      limit held inside the integration.
+      limit held inside the integration; bounded reward terms (each in [-weight, 0], the same
+      scales on every path, the rate term the action's total variation).
 
     ## Example
     >>> import gymnasium as gym
