@@ -67,7 +67,7 @@ def test_bench_quick_end_to_end(tmp_path: Path) -> None:
     for r in rows:
         for key in ("lateral_score", "heading_rms", "speed_rms", "steer_tv"):
             assert math.isfinite(float(r[key])), (r["controller"], key)
-    data = json.loads((out / "results.json").read_text())
+    data = json.loads((out / "results.json").read_text(), parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
     stats = data["statistics"]
     assert len(stats["per_scenario"]) == len(DEFAULT_CONTROLLERS) * len(SCENARIOS)
     for e in stats["per_scenario"]:
@@ -100,7 +100,7 @@ def test_reproduce_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert "Table 4.4" in text and "Table 4.5" in text and "ln 9 / C1 = 2.20 s" in text
     assert {p.name for p in out.iterdir()} == {"reproduction.md", "reproduction.json", "reproduction_sine.png",
                                                "reproduction_step.png"}
-    data = json.loads((out / "reproduction.json").read_text())
+    data = json.loads((out / "reproduction.json").read_text(), parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
     # the bound holds: STSMC-PSO (C1 = 1) rises no faster than ln 9 / C1 in the faithful setting
     assert data["table_4_5"]["thesis-faithful/stsmc-pso"]["rise_time"] >= 0.95 * data["facts"]["rise_time_bound_s"]
     assert main(["reproduce", "--out", str(out)]) == 2  # refuses a non-empty folder

@@ -245,3 +245,35 @@ def test_close_twice_and_registration_idempotent() -> None:
         spec = gym.spec(env_id)
         # no registered step limit: horizon is the one source of the episode length
         assert spec.max_episode_steps is None and spec.vector_entry_point is not None
+
+
+def test_reward_terms_are_bounded_and_a_step_on_the_path_beats_leaving_it() -> None:
+    """Every term in [-weight, 0] (alive: +weight) at the extremes: full voltage flipping sign
+    every step, far off the path, at rest and at speed; so the reward of any step kept in the
+    corridor exceeds 0, what terminating earns from then on."""
+    from agv_env import default_config
+
+    weights = default_config()["reward_weights"]
+    penalties = sum(w for k, w in weights.items() if k != "alive")
+    assert penalties < weights["alive"]
+    for scenario, options in (("circle", {"lateral_offset": 3.9, "heading_offset": 0.6, "speed": 0.0}),
+                              ("constant_heading", {"lateral_offset": -20.0, "heading_offset": -1.5, "speed": 40.0}),
+                              ("random_road", {})):
+        env = gym.make("agv_env/Tracking-v0", scenario=scenario, horizon=3.0)
+        env.reset(seed=1, options=options)
+        for k in range(300):
+            sign = 1.0 if k % 2 else -1.0
+            obs, reward, terminated, truncated, info = env.step(np.array([sign, -sign], np.float32))
+            for name, value in info["rewards"].items():
+                lo, hi = (0.0, weights[name]) if name == "alive" else (-weights[name], 0.0)
+                assert lo - 1e-12 <= value <= hi + 1e-12, (scenario, name, value)
+            if terminated or truncated:
+                break
+            assert reward >= weights["alive"] - penalties - 1e-12 > 0
+        env.close()
+    # the rate term is the total variation of the action: a full flip of both channels costs the whole weight
+    env = gym.make("agv_env/Circle-v0")
+    env.reset(seed=0)
+    env.step(np.array([1.0, 1.0], np.float32))
+    info = env.step(np.array([-1.0, -1.0], np.float32))[4]
+    assert info["rewards"]["rate"] == pytest.approx(-weights["rate"])

@@ -28,6 +28,7 @@ import csv
 import dataclasses
 import io
 import json
+import math
 import os
 import shutil
 import sys
@@ -602,6 +603,20 @@ def plot_heatmap(data: dict[str, Any], path: Path) -> None:
 
 
 # --- the run ------------------------------------------------------------------------------------
+def finite_json(obj: Any) -> Any:
+    """``obj`` with every non-finite float (a settling time never reached) as None, so the JSON
+    is strict (no NaN tokens)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite_json(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return finite_json(obj.item())
+    return obj
+
+
 def _check_out(out: Path, force: bool) -> None:
     if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
         raise ValueError(f"--out {str(out)!r} is not empty; choose another folder or pass --force to replace it")
@@ -661,7 +676,8 @@ def bench(args: BenchArgs, masses: Sequence[float] = MASS_SCALES,
         text = report(args, stats, notes, wall, results["ppo_goal"], results["ppo_goal_overall"])
         (tmp / "report.md").write_text(text)
         (tmp / "results.csv").write_text(write_csv(rows))
-        (tmp / "results.json").write_text(json.dumps({**results, "rows": rows}, indent=1))
+        (tmp / "results.json").write_text(json.dumps(finite_json({**results, "rows": rows}), indent=1,
+                                                     allow_nan=False))
         _swap(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -676,6 +692,9 @@ def bench(args: BenchArgs, masses: Sequence[float] = MASS_SCALES,
 def _swap(tmp: Path, out: Path) -> None:
     """Replace ``out`` by the finished ``tmp`` folder: one rename each way, so a kill leaves the
     old folder, the new one, or the new one beside a ``.old`` copy, never a mix."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp's 0700 would outlive the rename
     if out.exists():
         old = out.with_name(f".{out.name}.old-{os.getpid()}")
         os.replace(out, old)

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from train.bench import _check_out, _plt, _save, _swap
+from train.bench import _check_out, _plt, _save, _swap, finite_json
 
 THESIS_TABLE_44 = {  # Table 4.4: angle error, velocity error (metric undefined)
     "stsmc-ga": (0.0026, 0.0212), "stsmc-pso": (0.0006, 0.0007),
@@ -214,7 +214,8 @@ def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     try:
         text = markdown(res)
         (tmp / "reproduction.md").write_text(text)
-        (tmp / "reproduction.json").write_text(json.dumps({k: v for k, v in res.items() if k != "traces"}, indent=1))
+        (tmp / "reproduction.json").write_text(json.dumps(finite_json({k: v for k, v in res.items() if k != "traces"}),
+                                                           indent=1, allow_nan=False))
         if not ns.no_plots:
             plot(res, "sine", tmp / "reproduction_sine.png", "Test Case 1: theta_d = 5 deg sin(t), thesis vehicle")
             plot(res, "step", tmp / "reproduction_step.png", "Test Case 2: heading step pi/8")
