@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from agv_env.core import ACTION_MODES, SCENARIO_NAMES, TYRE_MODELS, default_config, make_config
+from agv_env.core import ACTION_MODES, DEFAULT_RANDOMIZE, SCENARIO_NAMES, TYRE_MODELS, default_config, make_config
 from agv_env.dynamics import error_model
 from agv_env.layout import INFO_FIELDS, OBS_FIELDS, OBS_INDEX, REWARD_TERMS
 from agv_env.params import MotorParams, VehicleParams
@@ -43,6 +43,7 @@ _register()
 
 __all__ = [
     "ACTION_MODES",
+    "DEFAULT_RANDOMIZE",
     "ENV_IDS",
     "INFO_FIELDS",
     "OBS_FIELDS",

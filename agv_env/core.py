@@ -50,7 +50,7 @@ def default_config() -> dict[str, Any]:
         "scenario_weights": None,  # None (uniform) | one weight >= 0 per listed scenario
         "action_mode": "voltage",  # voltage | setpoint | ideal
         "tyre_model": "atan",  # atan | linear | saturated
-        "params": "thesis",  # preset name or VehicleParams
+        "params": "thesis",  # preset name or VehicleParams, or a list of them: one per sub-env
         "control_frequency": 100.0,  # policy rate [Hz]
         "physics_frequency": 200.0,  # simulation rate [Hz], rounded up to a multiple of the above
         "horizon": 20.0,  # episode length before truncation [s]
@@ -121,7 +121,14 @@ def make_config(kwargs: Mapping[str, Any]) -> dict[str, Any]:
     cfg["scenario_weights"] = _weights(cfg["scenario_weights"], names)
     _choice("action_mode", cfg["action_mode"], ACTION_MODES)
     _choice("tyre_model", cfg["tyre_model"], TYRE_MODELS)
-    cfg["params"] = resolve_params(cfg["params"])
+    if isinstance(cfg["params"], (list, tuple)):  # one vehicle per sub-env
+        if not cfg["params"]:
+            raise ValueError("params as a list needs one preset name or VehicleParams per sub-env, got []")
+        cfg["params_per_env"] = tuple(resolve_params(p) for p in cfg["params"])
+        cfg["params"] = cfg["params_per_env"][0]
+    else:
+        cfg["params"] = resolve_params(cfg["params"])
+        cfg["params_per_env"] = None
     for key in ("control_frequency", "physics_frequency", "horizon", "max_lateral_error"):
         value = cfg[key]
         if key == "max_lateral_error" and value is None:
@@ -253,18 +260,20 @@ def observation_bounds(cfg: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     """Finite bounds of every observation field, from the termination limit and physical limits;
     observations are clipped to them (only the lateral error at a terminating step reaches them
     in normal driving)."""
-    p: VehicleParams = cfg["params"]
-    v_max = 1.5 * p.drive.no_load_speed * p.wheel_radius / p.drive.gear_ratio  # [m/s]
-    rate_max = 2.0 * p.steering.no_load_speed / p.steering.gear_ratio  # road wheel [rad/s]
     corridor = cfg["max_lateral_error"]
-    hi = {
-        "heading_error": np.pi, "heading_error_rate": 20.0, "speed_error": 2 * v_max,
-        "lateral_error": corridor, "lateral_error_rate": v_max, "yaw_rate": 10.0,
-        "lateral_velocity": v_max, "speed": v_max, "steer_angle": p.max_steer_angle,
-        "steer_rate": max(rate_max, 10.0), "ref_yaw_rate": 10.0, "ref_yaw_accel": 100.0,
-        "ref_speed": v_max, "ref_accel": 50.0,
-    }
-    high = np.array([hi.get(name, 2.0) for name in L.OBS_FIELDS], dtype=np.float32)  # curvature [1/m]
+    highs = []
+    for p in cfg.get("params_per_env") or (cfg["params"],):  # the widest over every sub-env's vehicle
+        v_max = 1.5 * p.drive.no_load_speed * p.wheel_radius / p.drive.gear_ratio  # [m/s]
+        rate_max = 2.0 * p.steering.no_load_speed / p.steering.gear_ratio  # road wheel [rad/s]
+        hi = {
+            "heading_error": np.pi, "heading_error_rate": 20.0, "speed_error": 2 * v_max,
+            "lateral_error": corridor, "lateral_error_rate": v_max, "yaw_rate": 10.0,
+            "lateral_velocity": v_max, "speed": v_max, "steer_angle": p.max_steer_angle,
+            "steer_rate": max(rate_max, 10.0), "ref_yaw_rate": 10.0, "ref_yaw_accel": 100.0,
+            "ref_speed": v_max, "ref_accel": 50.0,
+        }
+        highs.append([hi.get(name, 2.0) for name in L.OBS_FIELDS])  # curvature [1/m]
+    high = np.max(np.array(highs, dtype=np.float32), axis=0)
     return -high, high
 
 
@@ -281,6 +290,12 @@ class TrackingCore:
         self.num_envs = n = int(num_envs)
         self.cfg = cfg
         self.params: VehicleParams = cfg["params"]
+        per_env = cfg.get("params_per_env")
+        if per_env is not None and len(per_env) != n:
+            raise ValueError(f"params lists {len(per_env)} vehicles but there are {n} sub-envs; give one per "
+                             "sub-env, or one preset name or VehicleParams for all")
+        # each vehicle's nominal parameters (randomize draws around them)
+        self.nominal: list[VehicleParams] = list(per_env) if per_env is not None else [self.params] * n
         dt_ctrl = 1.0 / cfg["control_frequency"]
         nsub = max(1, math.ceil(cfg["physics_frequency"] / cfg["control_frequency"] - 1e-9))
         # RK4 is stable for |lambda| dt < 2.78: keep |lambda| dt <= 2 at the fastest lateral mode
@@ -346,9 +361,9 @@ class TrackingCore:
         c[L.C_LO:L.C_LO + L.N_OBS] = self.obs_low
         c[L.C_HI:L.C_HI + L.N_OBS] = self.obs_high
         self._c = c
-        self._base_row = pack_params([self.params], self.dt_sim)[0]
-        self.P = np.tile(self._base_row, (n, 1))
-        self.env_params: list[VehicleParams] = [self.params] * n
+        self.P = np.tile(pack_params([self.params], self.dt_sim)[0], (n, 1)) if per_env is None \
+            else pack_params(self.nominal, self.dt_sim)
+        self.env_params: list[VehicleParams] = list(self.nominal)
         self.S = np.zeros((n, L.N_STATE))
         self.obs = np.zeros((n, L.N_OBS), dtype=np.float32)
         self.out = np.zeros((n, L.N_OUT))  # info fields, reward terms, reward
@@ -373,12 +388,14 @@ class TrackingCore:
 
     def _extreme_params(self) -> list[VehicleParams]:
         ranges = self.cfg["randomize"]
+        nominal = list(dict.fromkeys(self.cfg.get("params_per_env") or (self.params,)))
         if not ranges:
-            return [self.params]
+            return nominal
         out = []
-        for pick in (0, 1):
-            values: dict[str, Any] = {k: v[pick] for k, v in ranges.items()}
-            out.append(dataclasses.replace(self.params, **values))
+        for p in nominal:
+            for pick in (0, 1):
+                values: dict[str, Any] = {k: v[pick] for k, v in ranges.items()}
+                out.append(dataclasses.replace(p, **values))
         return out
 
     def table(self, row: int) -> np.ndarray:
@@ -428,7 +445,7 @@ class TrackingCore:
                     build_road(rng.random(N_DRAWS), self._road_args, self.duration, self.table(row))
                 if ranges:
                     draws: dict[str, Any] = {key: float(rng.uniform(lo, hi)) for key, (lo, hi) in ranges.items()}
-                    p = dataclasses.replace(self.params, **draws)
+                    p = dataclasses.replace(self.nominal[row], **draws)
                     new_params.append(p)
                     self.env_params[row] = p
                 rng.random(out=unit[k])

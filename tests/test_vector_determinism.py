@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -180,3 +181,41 @@ def test_serial_and_parallel_kernels_agree_bitwise() -> None:
         outs.append((core.S.copy(), core.obs.copy(), core.out.copy()))
     for a, b in zip(*outs):
         np.testing.assert_array_equal(a, b)
+
+
+def test_params_per_sub_env_match_single_envs_of_each_vehicle() -> None:
+    """``params=[...]``, one vehicle per sub-env: sub-env i is bit for bit the single env of
+    params[i] reset with seed + i (the benchmark runs all its parameter sets in one vector env)."""
+    from agv_env import VehicleParams
+
+    light = dataclasses.replace(VehicleParams.preset("thesis"), mass=900.0)
+    vehicles = ["thesis", "thesis_perturbed", light]
+    envs = gym.make_vec("agv_env/DoubleLaneChange-v0", num_envs=3, vectorization_mode="vector_entry_point",
+                        params=vehicles, horizon=2.0)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, size=(200, 3, 2)).astype(np.float32)
+    obs, _ = envs.reset(seed=7)
+    batch, done = [obs], []
+    for a in actions:
+        obs, _, terminated, truncated, _ = envs.step(a)
+        batch.append(obs)
+        done.append(terminated | truncated)
+    for i, p in enumerate(vehicles):
+        env = gym.make("agv_env/DoubleLaneChange-v0", params=p, horizon=2.0)
+        o, _ = env.reset(seed=7 + i)
+        single = [o]
+        for a in actions:
+            o, _, terminated, truncated, _ = env.step(a[i])
+            single.append(o)
+            if terminated or truncated:
+                break
+        end = int(np.argmax(np.array(done)[:, i])) + 2  # up to the step that ended it (then autoreset)
+        assert len(single) == end > 20
+        np.testing.assert_array_equal(np.array(single), np.array(batch)[:end, i])
+    with pytest.raises(ValueError, match="params lists 3 vehicles but there are 2 sub-envs"):
+        gym.make_vec("agv_env/Circle-v0", num_envs=2, vectorization_mode="vector_entry_point", params=vehicles)
+    with pytest.raises(ValueError, match="one preset name or VehicleParams per sub-env"):
+        gym.make("agv_env/Circle-v0", params=[])
+    with pytest.raises(ValueError, match="unknown params preset 'moon'; valid presets: thesis"):
+        gym.make_vec("agv_env/Circle-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                     params=["thesis", "moon"])

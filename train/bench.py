@@ -112,12 +112,26 @@ def available(name: str, mode: str, ppo: str | None) -> str | None:
 
 
 # --- episodes -----------------------------------------------------------------------------------
-def env_kwargs(scenario: str, param_set: str, mode: str, horizon: float) -> dict[str, Any]:
-    """The env of one case: ``randomized`` is the thesis vehicle with domain randomization (the
-    seed draws the plant), the others are parameter presets."""
-    if param_set == "randomized":
-        return {"scenario": scenario, "params": "thesis", "randomize": True, "action_mode": mode, "horizon": horizon}
-    return {"scenario": scenario, "params": param_set, "action_mode": mode, "horizon": horizon}
+def env_kwargs(scenario: str, param_set: str, mode: str, horizon: float, seed: int = 0) -> dict[str, Any]:
+    """The env of one episode (plots, ``agv play``): the vehicle of :func:`vehicle`."""
+    return {"scenario": scenario, "params": vehicle(param_set, seed), "action_mode": mode, "horizon": horizon}
+
+
+RANDOMIZED_SEED = 20_221_010  # the randomized plants' stream, apart from the episodes' seeds
+
+
+def vehicle(param_set: str, seed: int) -> Any:
+    """The vehicle of one episode: a preset, or for ``randomized`` the thesis vehicle with each
+    field of ``agv_env.DEFAULT_RANDOMIZE`` (``randomize=True``'s ranges: mass and yaw inertia
+    x0.9-1.1, cornering stiffness x0.5-1.0) drawn uniformly, one plant per seed."""
+    from agv_env import DEFAULT_RANDOMIZE, VehicleParams
+
+    base = VehicleParams.preset("thesis")
+    if param_set != "randomized":
+        return VehicleParams.preset(param_set)
+    rng = np.random.default_rng([RANDOMIZED_SEED, seed])
+    return dataclasses.replace(base, **{k: getattr(base, k) * float(rng.uniform(lo, hi))
+                                        for k, (lo, hi) in DEFAULT_RANDOMIZE.items()})
 
 
 def episode_rows(policy: Any, seeds: Sequence[int], **kwargs: Any) -> list[dict[str, Any]]:
@@ -154,11 +168,10 @@ def episode_rows(policy: Any, seeds: Sequence[int], **kwargs: Any) -> list[dict[
 
 def run_episodes(args: BenchArgs, progress: Callable[[str], None] | None = None) -> tuple[list[dict[str, Any]],
                                                                                            list[str]]:
-    """Every controller x mode x scenario x parameter set, one batched rollout each: the tidy
-    episode rows and notes on what was skipped."""
+    """Every controller x mode x scenario, one batched rollout each over all parameter sets and
+    seeds: the tidy episode rows and notes on what was skipped."""
     rows: list[dict[str, Any]] = []
     notes: list[str] = []
-    seeds = list(range(args.seeds))
     for mode in args.modes:
         for name in args.controllers:
             why = available(name, mode, args.ppo)
@@ -166,14 +179,17 @@ def run_episodes(args: BenchArgs, progress: Callable[[str], None] | None = None)
                 notes.append(f"{name} ({mode}) skipped: {why}")
                 continue
             policy = make_controller(name, mode, args.ppo)
+            # the seeds of every parameter set in one vector env: sub-env k drives vehicle k
+            cases = [(p, seed) for p in args.params for seed in range(args.seeds)]
+            vehicles = [vehicle(p, seed) for p, seed in cases]
             for scenario in args.scenarios:
-                for param_set in args.params:
-                    if progress:
-                        progress(f"{name} {mode} {scenario} {param_set}")
-                    kwargs = env_kwargs(scenario, param_set, mode, args.horizon)
-                    for row in episode_rows(policy, seeds, **kwargs):
-                        rows.append({"controller": name, "mode": mode, "scenario": scenario, "params": param_set,
-                                     **row})
+                if progress:
+                    progress(f"{name} {mode} {scenario}")
+                for (param_set, _), row in zip(cases, episode_rows(policy, [seed for _, seed in cases],
+                                                                    scenario=scenario, params=vehicles,
+                                                                    action_mode=mode, horizon=args.horizon)):
+                    rows.append({"controller": name, "mode": mode, "scenario": scenario, "params": param_set,
+                                 **row})
     return rows, notes
 
 
@@ -707,7 +723,7 @@ def _swap(tmp: Path, out: Path) -> None:
 def _progress(args: BenchArgs) -> Callable[[str], None] | None:
     if not args.progress:
         return None
-    total = len(args.modes) * len(args.controllers) * len(args.scenarios) * len(args.params)
+    total = len(args.modes) * len(args.controllers) * len(args.scenarios)
     total += (2 + int(args.heatmap)) if args.plots else 0  # the two time series, the heatmap
     try:
         from tqdm import tqdm

@@ -31,7 +31,7 @@ def frames(controller: str, scenario: str, params: str = "thesis", seed: int = 0
     from train.bench import env_kwargs, make_controller
 
     policy = make_controller(controller, mode, ppo)
-    kwargs = env_kwargs(scenario, params, mode, horizon)
+    kwargs = env_kwargs(scenario, params, mode, horizon, seed)
     env = gym.make("agv_env/Tracking-v0", render_mode="human" if human else "rgb_array", **kwargs)
     every = max(1, round(env.unwrapped.config["control_frequency"] / fps))  # type: ignore[attr-defined]
     obs, info = env.reset(seed=seed)

@@ -163,7 +163,8 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
 
     ## Arguments
     ``scenario``, ``action_mode`` (voltage | setpoint | ideal), ``tyre_model`` (atan | linear |
-    saturated), ``params`` (``"thesis"``, ``"thesis_perturbed"`` or a ``VehicleParams``),
+    saturated), ``params`` (``"thesis"``, ``"thesis_perturbed"`` or a ``VehicleParams``; in the
+    vector env also a list of them, one vehicle per sub-env),
     ``control_frequency`` [Hz], ``physics_frequency`` [Hz], ``horizon`` [s],
     ``max_lateral_error`` [m], ``randomize`` (None, True, or ``{field: (low, high)}`` sampled
     from ``self.np_random`` at each reset), ``obs_noise`` (std, or ``{field: std}``),
