@@ -340,7 +340,7 @@ def ppo_goal(rows: list[dict[str, Any]], mode: str = "voltage") -> list[dict[str
         by: dict[str, list[dict[str, Any]]] = {}
         for r in sel:
             by.setdefault(r["controller"], []).append(r)
-        if "ppo" not in by:
+        if "ppo" not in by or len(by) < 2:  # nothing to compare with
             continue
 
         def med(c: str, key: str, by: dict[str, list[dict[str, Any]]] = by) -> float:
@@ -377,11 +377,16 @@ def goal_table(goal: list[dict[str, Any]], overall: dict[str, Any] | None = None
     lines = ["| scenario | PPO kept on path | PPO lateral RMS [m] | best scripted | its lateral RMS [m] | ratio "
              "(goal <= 1.25) | pid-pso [m] | PPO better than PID | steering TV PPO / STSMC default |",
              "|---|---|---|---|---|---|---|---|---|"]
+    def f(x: float, fmt: str) -> str:
+        return f"{x:{fmt}}" if math.isfinite(x) else "-"
+
     for g in goal:
+        pid = "-" if not math.isfinite(g["pid_lateral_rms"]) else \
+            ("yes" if g["ppo_lateral_rms"] < g["pid_lateral_rms"] else "no")
         lines.append(f"| {g['scenario']} | {g['kept']}/{g['episodes']} | {g['ppo_lateral_rms']:.3f} | "
-                     f"{g['best_scripted']} | {g['best_lateral_rms']:.3f} | {g['ratio_to_best']:.2f} | "
-                     f"{g['pid_lateral_rms']:.3f} | {'yes' if g['ppo_lateral_rms'] < g['pid_lateral_rms'] else 'no'} | "
-                     f"{g['ppo_steer_tv']:.0f} / {g['stsmc_default_steer_tv']:.0f} = {g['tv_ratio']:.2f}x |")
+                     f"{g['best_scripted']} | {f(g['best_lateral_rms'], '.3f')} | {f(g['ratio_to_best'], '.2f')} | "
+                     f"{f(g['pid_lateral_rms'], '.3f')} | {pid} | {f(g['ppo_steer_tv'], '.0f')} / "
+                     f"{f(g['stsmc_default_steer_tv'], '.0f')} = {f(g['tv_ratio'], '.2f')}x |")
     if overall:
         within = sum(g["ratio_to_best"] <= 1.25 for g in goal)
         better = sum(g["ppo_lateral_rms"] < g["pid_lateral_rms"] for g in goal)
