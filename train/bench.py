@@ -29,16 +29,15 @@ import dataclasses
 import io
 import json
 import math
-import os
-import shutil
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from agv_env.files import atomic_folder
 
 SCENARIOS = ("sine_heading", "constant_heading", "circle", "double_lane_change", "figure_eight", "random_road")
 PARAM_SETS = ("thesis", "thesis_perturbed", "randomized")
@@ -126,19 +125,31 @@ def vehicle(param_set: str, seed: int) -> Any:
     x0.9-1.1, cornering stiffness x0.5-1.0) drawn uniformly, one plant per seed."""
     from agv_env import DEFAULT_RANDOMIZE, VehicleParams
 
-    base = VehicleParams.preset("thesis")
     if param_set != "randomized":
         return VehicleParams.preset(param_set)
+    base = VehicleParams.preset("thesis")
     rng = np.random.default_rng([RANDOMIZED_SEED, seed])
     return dataclasses.replace(base, **{k: getattr(base, k) * float(rng.uniform(lo, hi))
                                         for k, (lo, hi) in DEFAULT_RANDOMIZE.items()})
+
+
+STEP_KEYS = ("rise_time", "settling_time", "overshoot")
+
+
+def heading_step(traces: dict[str, Any], i: int) -> dict[str, float]:
+    """``agv_env.metrics.step_info`` of episode ``i``'s heading, from its initial heading to the
+    reference heading of the step (raises ValueError if they coincide)."""
+    from agv_env.metrics import step_info
+
+    n = int(traces["length"][i]) + 1
+    return step_info(traces["t"][:n, i], traces["heading"][:n, i], y_final=float(traces["heading_ref"][0, i]),
+                     y_initial=float(traces["heading"][0, i]))
 
 
 def episode_rows(policy: Any, seeds: Sequence[int], **kwargs: Any) -> list[dict[str, Any]]:
     """One tidy row per episode: the metrics of :data:`METRICS`, success, step metrics of the
     heading step, and compute time."""
     from agv_env.evaluation import episode_table, rollout
-    from agv_env.metrics import step_info
 
     if hasattr(policy, "reset"):
         policy.reset()
@@ -154,12 +165,9 @@ def episode_rows(policy: Any, seeds: Sequence[int], **kwargs: Any) -> list[dict[
                "drive_tv": m["total_variation"][1], "steer_saturation": m["saturation_fraction"][0],
                "compute_p50_us": 1e6 * m["compute_p50_s"], "compute_p99_us": 1e6 * m["compute_p99_s"]}
         if kwargs.get("scenario") == "constant_heading" and m["success"]:
-            n = int(traces["length"][i]) + 1
             try:
-                info = step_info(traces["t"][:n, i], traces["heading"][:n, i],
-                                 y_final=float(traces["heading_ref"][0, i]), y_initial=float(traces["heading"][0, i]))
-                row.update({"rise_time": info["rise_time"], "settling_time": info["settling_time"],
-                            "overshoot": info["overshoot"]})
+                info = heading_step(traces, i)
+                row.update({k: info[k] for k in STEP_KEYS})
             except ValueError:
                 pass
         rows.append(row)
@@ -513,8 +521,6 @@ def plot_time_series(args: BenchArgs, scenario: str, mode: str, path: Path) -> d
 def plot_step_response(traces: dict[str, dict[str, Any]], path: Path) -> dict[str, dict[str, float]]:
     """Heading-step response (normalized heading) of each controller with its 10-90 % rise,
     2 % settling time and overshoot marked; returns those figures."""
-    from agv_env.metrics import step_info
-
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8, 4.5))
     marks: dict[str, dict[str, float]] = {}
@@ -523,8 +529,8 @@ def plot_step_response(traces: dict[str, dict[str, Any]], path: Path) -> dict[st
         t, y = tr["t"][:n, 0], tr["heading"][:n, 0]
         y0, yf = float(y[0]), float(tr["heading_ref"][0, 0])
         z = (y - y0) / (yf - y0)
-        info = step_info(t, y, y_final=yf, y_initial=y0)
-        marks[name] = {key: info[key] for key in ("rise_time", "settling_time", "overshoot")}
+        info = heading_step(tr, 0)
+        marks[name] = {key: info[key] for key in STEP_KEYS}
         c = f"C{k}"
         ax.plot(t, z, c, lw=1.2, label=f"{name}: rise {info['rise_time']:.2f} s, settle {info['settling_time']:.2f} s, "
                 f"overshoot {info['overshoot']:.1f} %")
@@ -638,7 +644,8 @@ def finite_json(obj: Any) -> Any:
     return obj
 
 
-def _check_out(out: Path, force: bool) -> None:
+def check_out(out: Path, force: bool) -> None:
+    """Refuse a non-empty output folder unless ``force`` (then it is replaced whole)."""
     if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
         raise ValueError(f"--out {str(out)!r} is not empty; choose another folder or pass --force to replace it")
 
@@ -665,16 +672,14 @@ def bench(args: BenchArgs, masses: Sequence[float] = MASS_SCALES,
     beside it, swapped in at the end). Returns the results."""
     validate(args)
     out = Path(args.out)
-    _check_out(out, args.force)
+    check_out(out, args.force)
     start = time.perf_counter()
     bar = _progress(args)
     rows, notes = run_episodes(args, bar)
     stats = statistics(rows, args.reps)
     results: dict[str, Any] = {"args": dataclasses.asdict(args), "episodes": len(rows), "statistics": stats,
                                "notes": notes, "bootstrap_reps": args.reps, "reference": REFERENCE}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
+    with atomic_folder(out) as tmp:
         if args.plots:
             mode = args.modes[0]
             for case in ("sine_heading", "constant_heading"):
@@ -699,30 +704,12 @@ def bench(args: BenchArgs, masses: Sequence[float] = MASS_SCALES,
         (tmp / "results.csv").write_text(write_csv(rows))
         (tmp / "results.json").write_text(json.dumps(finite_json({**results, "rows": rows}), indent=1,
                                                      allow_nan=False))
-        _swap(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     results["table"] = "\n\n".join(summary_table(stats, m) for m in args.modes
                                    if any(e["mode"] == m for e in stats["per_scenario"]))
     if results["ppo_goal"]:
         results["table"] += "\n\nPPO against the scripted controllers:\n\n" + goal_table(results["ppo_goal"],
                                                                                        results["ppo_goal_overall"])
     return results
-
-
-def _swap(tmp: Path, out: Path) -> None:
-    """Replace ``out`` by the finished ``tmp`` folder: one rename each way, so a kill leaves the
-    old folder, the new one, or the new one beside a ``.old`` copy, never a mix."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp's 0700 would outlive the rename
-    if out.exists():
-        old = out.with_name(f".{out.name}.old-{os.getpid()}")
-        os.replace(out, old)
-        os.replace(tmp, out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, out)
 
 
 def _progress(args: BenchArgs) -> Callable[[str], None] | None:

@@ -24,15 +24,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from train.bench import _check_out, _plt, _save, _swap, finite_json
+from agv_env.files import atomic_folder
+from train.bench import STEP_KEYS, _plt, _save, check_out, finite_json, heading_step
 
 THESIS_TABLE_44 = {  # Table 4.4: angle error, velocity error (metric undefined)
     "stsmc-ga": (0.0026, 0.0212), "stsmc-pso": (0.0006, 0.0007),
@@ -82,11 +81,8 @@ def _errors(tr: dict[str, Any]) -> dict[str, float]:
 
 
 def _step(tr: dict[str, Any]) -> dict[str, float]:
-    from agv_env.metrics import step_info
-
-    n = int(tr["length"][0]) + 1
-    info = step_info(tr["t"][:n, 0], tr["heading"][:n, 0], y_final=float(tr["heading_ref"][0, 0]), y_initial=0.0)
-    return {k: info[k] for k in ("rise_time", "settling_time", "overshoot")}
+    info = heading_step(tr, 0)  # from psi(0) = 0: the episodes start without noise
+    return {k: info[k] for k in STEP_KEYS}
 
 
 def facts() -> dict[str, Any]:
@@ -204,14 +200,12 @@ def plot(res: dict[str, Any], key: str, path: Path, title: str) -> None:
 def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     out = Path(ns.out)
     try:
-        _check_out(out, ns.force)
+        check_out(out, ns.force)
     except ValueError as exc:
         print(f"agv reproduce: error: {exc}", file=sys.stderr)
         return 2
     res = reproduce()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
+    with atomic_folder(out) as tmp:
         text = markdown(res)
         (tmp / "reproduction.md").write_text(text)
         (tmp / "reproduction.json").write_text(json.dumps(finite_json({k: v for k, v in res.items() if k != "traces"}),
@@ -219,9 +213,6 @@ def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
         if not ns.no_plots:
             plot(res, "sine", tmp / "reproduction_sine.png", "Test Case 1: theta_d = 5 deg sin(t), thesis vehicle")
             plot(res, "step", tmp / "reproduction_step.png", "Test Case 2: heading step pi/8")
-        _swap(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     print(f"-> {out}/reproduction.md" if ns.quiet else text)
     return 0
 
