@@ -31,12 +31,24 @@ ENV_IDS: dict[str, dict[str, str]] = {
 }
 
 
+#: highway-env scenarios (need the ``highway`` extra): id -> entry point; gym.make_vec vectorizes
+#: them with Gymnasium's sync or async vector env
+HIGHWAY_IDS: dict[str, str] = {
+    "agv_env/HighwayLaneKeeping-v0": "agv_env.highway.envs:HighwayLaneKeepingEnv",
+    "agv_env/Racetrack-v0": "agv_env.highway.envs:RacetrackTrackingEnv",
+    "agv_env/Highway-v0": "agv_env.highway.envs:HighwayTrackingEnv",
+}
+
+
 def _register() -> None:
     for env_id, kwargs in ENV_IDS.items():
         if env_id in gym.registry:
             continue
         # no max_episode_steps: the env truncates at its own horizon, so horizon= is the one source
         gym.register(id=env_id, entry_point=_ENTRY, vector_entry_point=_VECTOR_ENTRY, kwargs=dict(kwargs))
+    for env_id, entry in HIGHWAY_IDS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry)
 
 
 _register()
@@ -45,6 +57,7 @@ __all__ = [
     "ACTION_MODES",
     "DEFAULT_RANDOMIZE",
     "ENV_IDS",
+    "HIGHWAY_IDS",
     "INFO_FIELDS",
     "OBS_FIELDS",
     "OBS_INDEX",

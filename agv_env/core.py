@@ -21,7 +21,7 @@ from agv_env import _kernels as K
 from agv_env import layout as L
 from agv_env.dynamics import lateral_stiffness_bound, pack_params
 from agv_env.params import VehicleParams, resolve_params
-from agv_env.references import SCENARIOS, Reference, build_reference, scenario_options
+from agv_env.references import SCENARIOS, Reference, build_reference, resample_path, scenario_options
 from agv_env.roads import DT_ROAD, N_DRAWS, build_road, road_arguments, road_options
 
 ROAD = "random_road"
@@ -74,34 +74,50 @@ def default_config() -> dict[str, Any]:
     }
 
 
-def make_config(kwargs: Mapping[str, Any]) -> dict[str, Any]:
+def make_config(kwargs: Mapping[str, Any], external: str | None = None,
+                defaults: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Merge keyword arguments into :func:`default_config`, validating every key and value.
 
     Keywords that are neither config keys nor options of the chosen scenario raise ValueError
     naming the valid choices.
+
+    :param external: for envs that give each vehicle its path themselves (the highway-env
+        scenarios, through :meth:`TrackingCore.load_path`): the name of that scenario. ``scenario``
+        is then fixed and not a keyword.
+    :param defaults: the keys (with defaults) an env adds to :func:`default_config`, or whose
+        defaults it changes; they are validated by that env
     """
     cfg = default_config()
+    if defaults:
+        cfg.update(defaults)
     if "config" in kwargs:
         raise ValueError("pass configuration keys as keyword arguments, not config=")
+    if external is not None:
+        if "scenario" in kwargs or "scenario_weights" in kwargs or "scenario_options" in kwargs:
+            raise ValueError(f"this env's scenario is {external!r} (its path comes from the road); scenario, "
+                             "scenario_weights and scenario_options are not keywords of it")
+        cfg["scenario"] = external
     scenario = kwargs.get("scenario", cfg["scenario"])
-    names = _scenario_names(scenario)
+    names = (external,) if external is not None else _scenario_names(scenario)
     single = isinstance(scenario, str)
-    valid_opts = _options_of(names[0]) if single else ()
+    valid_opts = () if external is not None else _options_of(names[0]) if single else ()
     scen_opts: dict[str, Any] = {}
     for key, value in kwargs.items():
         if key == "scenario_options":
             if not isinstance(value, Mapping):
                 raise ValueError(f"scenario_options must be a dict, got {type(value).__name__}")
             scen_opts.update(dict(value))
-        elif key in cfg:
+        elif key in cfg and key not in ("scenarios", "options_by_scenario", "external"):
             cfg[key] = value
         elif key in valid_opts:
             scen_opts[key] = value
         else:
-            hint = (f"; options of scenario {scenario!r}: {', '.join(valid_opts) or '(none)'}" if single else
+            hint = ("" if external is not None else
+                    f"; options of scenario {scenario!r}: {', '.join(valid_opts) or '(none)'}" if single else
                     "; with a scenario list give options per name: scenario_options={name: {option: value}}")
+            hidden = ("scenario_options",) if external is None else ("scenario_options", "scenario", "scenario_weights")
             raise ValueError(f"unknown keyword {key!r}; valid keywords: "
-                             f"{', '.join(k for k in cfg if k != 'scenario_options')}{hint}")
+                             f"{', '.join(k for k in cfg if k not in hidden)}{hint}")
     if single:
         by_name = {names[0]: scen_opts}
     else:
@@ -116,6 +132,7 @@ def make_config(kwargs: Mapping[str, Any]) -> dict[str, Any]:
                 raise ValueError(f"scenario_options[{name!r}] must be a dict of options, got {opts!r}")
             by_name[name] = dict(opts)
     cfg["scenario_options"] = scen_opts
+    cfg["external"] = external is not None
     cfg["scenarios"] = names
     cfg["options_by_scenario"] = by_name
     cfg["scenario_weights"] = _weights(cfg["scenario_weights"], names)
@@ -321,8 +338,9 @@ class TrackingCore:
         self._road_args: np.ndarray | None = None
         for k, name in enumerate(self.scenarios):
             opts = cfg["options_by_scenario"][name]
-            if name == ROAD:
-                self._road_args = road_arguments(road_options(opts), self.params)
+            if name == ROAD or cfg.get("external"):  # a slot per vehicle, filled at its resets
+                if name == ROAD:
+                    self._road_args = road_arguments(road_options(opts), self.params)
                 corridors.append(ROAD_CORRIDOR)
                 entries.append(None)
                 continue
@@ -335,7 +353,7 @@ class TrackingCore:
             offset += len(ref.table)
         self.road_rows = math.ceil(duration / DT_ROAD) + 1
         self._road_base = offset
-        if self._road_args is not None:
+        if any(e is None for e in entries):
             tables.append(np.zeros((n * self.road_rows, L.N_REF)))
         self.bank = np.concatenate(tables, axis=0) if len(tables) > 1 else tables[0]
         self._entries = entries
@@ -385,6 +403,28 @@ class TrackingCore:
             return e
         return _meta_row(self._road_base + row * self.road_rows, self.road_rows, DT_ROAD, L.TIMING_PATH,
                          self._road_corridor, k, 0.0)
+
+    def load_path(self, row: int, s: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray,
+                  kappa: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Give vehicle ``row`` a path of its own (``external`` scenarios), before its reset.
+
+        The path is given on an arc-length grid ``s`` [m] with its position [m], heading [rad],
+        curvature [1/m] and speed profile [m/s]; it is resampled onto the vehicle's slot of the
+        bank (time grid ``DT_ROAD``) and must be long enough for the slot's duration of travel.
+        Returns the arc length [m] of every row of its table.
+        """
+        if not self.cfg.get("external"):
+            raise ValueError("load_path is for envs built with an external scenario (make_config(external=...))")
+        out = self.table_slot(row)
+        sk = resample_path(s, x, y, psi, kappa, v, DT_ROAD, out)
+        self.meta[row] = self._entry(0, row)
+        self.meta[row, L.M_PSI0] = out[0, L.R_PSI]
+        return sk
+
+    def table_slot(self, row: int) -> np.ndarray:
+        """Vehicle ``row``'s slot of the bank for roads and external paths, (road_rows, N_REF)."""
+        off = self._road_base + row * self.road_rows
+        return self.bank[off:off + self.road_rows]
 
     def _extreme_params(self) -> list[VehicleParams]:
         ranges = self.cfg["randomize"]
@@ -441,7 +481,7 @@ class TrackingCore:
                     pick = np.random.Generator(rng.bit_generator.jumped()).random()  # type: ignore[attr-defined]
                     scen = int(np.searchsorted(self._cum_weights, pick, side="right"))
                     self.meta[row] = self._entry(min(scen, len(self.scenarios) - 1), row)
-                if self._entries[int(self.meta[row, L.M_SCEN])] is None:  # a new road in its slot
+                if self._road_args is not None and self._entries[int(self.meta[row, L.M_SCEN])] is None:  # a new road
                     build_road(rng.random(N_DRAWS), self._road_args, self.duration, self.table(row))
                 if ranges:
                     draws: dict[str, Any] = {key: float(rng.uniform(lo, hi)) for key, (lo, hi) in ranges.items()}

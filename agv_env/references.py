@@ -168,22 +168,37 @@ def _path_reference(name: str, duration: float, s: np.ndarray, x: np.ndarray, y:
 
     The path must already be at least as long as ``duration`` of travel.
     """
-    t_of_s = cumulative_trapezoid(1.0 / v, s)
-    if t_of_s[-1] < duration:
-        raise AssertionError("path shorter than the reference duration")  # a builder bug
-    n = int(np.ceil(duration / DT_REF)) + 1
-    t = np.arange(n) * DT_REF
-    sk = np.interp(t, t_of_s, s)
-    table = np.zeros((n, L.N_REF))
-    table[:, L.R_X] = np.interp(sk, s, x)
-    table[:, L.R_Y] = np.interp(sk, s, y)
-    table[:, L.R_PSI] = np.interp(sk, s, np.unwrap(psi))
-    table[:, L.R_KAPPA] = np.interp(sk, s, kappa)
-    table[:, L.R_V] = np.interp(sk, s, v)
-    table[:, L.R_VD] = np.gradient(table[:, L.R_V], DT_REF)
-    table[:, L.R_PSID] = table[:, L.R_KAPPA] * table[:, L.R_V]
-    table[:, L.R_PSIDD] = np.gradient(table[:, L.R_PSID], DT_REF)
+    table = np.zeros((int(np.ceil(duration / DT_REF)) + 1, L.N_REF))
+    resample_path(s, x, y, psi, kappa, v, DT_REF, table)
     return Reference(name, table, DT_REF, "path", float(table[0, L.R_PSI]))
+
+
+def resample_path(s: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray, kappa: np.ndarray,
+                  v: np.ndarray, dt: float, out: np.ndarray) -> np.ndarray:
+    """Fill the reference table ``out`` ((K, N_REF), time step ``dt`` [s]) with a path given on an
+    arc-length grid ``s`` [m]: position [m], heading [rad], curvature [1/m], speed [m/s] > 0.
+    Returns the arc length of every row [m].
+
+    :raises ValueError: if the path is too short for K rows of travel, or not finite
+    """
+    t_of_s = cumulative_trapezoid(1.0 / v, s)
+    duration = (out.shape[0] - 1) * dt
+    if not (np.all(np.isfinite(t_of_s)) and np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        raise ValueError("path samples must be finite, with speeds > 0")
+    if t_of_s[-1] < duration - dt:  # the last row may lie up to dt past the end: held there
+        raise ValueError(f"path lasts {t_of_s[-1]:.2f} s at its speed profile, shorter than the {duration:.2f} s "
+                         "the table needs")
+    t = np.arange(out.shape[0]) * dt
+    sk = np.interp(t, t_of_s, s)
+    out[:, L.R_X] = np.interp(sk, s, x)
+    out[:, L.R_Y] = np.interp(sk, s, y)
+    out[:, L.R_PSI] = np.interp(sk, s, np.unwrap(psi))
+    out[:, L.R_KAPPA] = np.interp(sk, s, kappa)
+    out[:, L.R_V] = np.interp(sk, s, v)
+    out[:, L.R_VD] = np.gradient(out[:, L.R_V], dt)
+    out[:, L.R_PSID] = out[:, L.R_KAPPA] * out[:, L.R_V]
+    out[:, L.R_PSIDD] = np.gradient(out[:, L.R_PSID], dt)
+    return sk
 
 
 def _dense_curve(duration: float, speed: float, lap_length: float,

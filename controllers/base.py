@@ -144,6 +144,9 @@ class ScriptedController:
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         """Actions for a single ``(19,)`` or batched ``(n_envs, 19)`` observation.
 
+        Fields after the 19 of ``agv_env.OBS_FIELDS`` (the highway ids' ``gap`` and
+        ``closing_speed``) are ignored: the laws track the reference and never read traffic.
+
         Memory (integrals, filter states) is kept per env and cleared for row i when
         ``episode_start[i]`` is true, and for all rows when the batch size changes or after
         :meth:`reset`. ``state`` is passed through (SB3's recurrent slot); ``deterministic`` is
@@ -153,9 +156,11 @@ class ScriptedController:
         single = obs.ndim == 1
         if single:
             obs = obs[None, :]
-        if obs.ndim != 2 or obs.shape[1] != L.N_OBS:
-            raise ValueError(f"observation must have shape ({L.N_OBS},) or (n_envs, {L.N_OBS}), "
-                             f"got {np.shape(observation)}")
+        if obs.ndim != 2 or obs.shape[1] < L.N_OBS:
+            raise ValueError(f"observation must have shape ({L.N_OBS},) or (n_envs, {L.N_OBS}) (extra trailing "
+                             f"fields are ignored), got {np.shape(observation)}")
+        if obs.shape[1] > L.N_OBS:
+            obs = np.ascontiguousarray(obs[:, :L.N_OBS])
         if not np.all(np.isfinite(obs)):
             raise ValueError("observation contains non-finite values")
         n = obs.shape[0]
