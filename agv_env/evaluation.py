@@ -22,7 +22,7 @@ import numpy as np
 from agv_env.layout import M_CORRIDOR
 from agv_env.metrics import episode_metrics
 
-__all__ = ["Predictor", "episode_table", "rollout"]
+__all__ = ["Predictor", "episode_table", "make_env", "rollout"]
 
 TRACE_FIELDS = ("t", "heading_error", "speed_error", "lateral_error", "heading", "heading_ref", "speed",
                 "speed_ref", "u_steer", "u_drive", "x", "y", "x_ref", "y_ref")
@@ -33,9 +33,51 @@ class Predictor(Protocol):
                 deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
 
 
+def make_env(scenario: Any, render_mode: str | None = None, **env_kwargs: Any) -> Any:
+    """A single env of ``scenario``: a scenario name (or list) of ``agv_env/Tracking-v0``, or
+    one of the highway-env ids of ``agv_env.HIGHWAY_IDS`` (then ``env_kwargs`` are its own)."""
+    import gymnasium as gym
+
+    from agv_env import HIGHWAY_IDS
+
+    if isinstance(scenario, str) and scenario in HIGHWAY_IDS:
+        return gym.make(scenario, render_mode=render_mode, **env_kwargs)
+    return gym.make("agv_env/Tracking-v0", render_mode=render_mode, scenario=scenario, **env_kwargs)
+
+
+def _vector_env(n: int, env_kwargs: dict[str, Any]) -> tuple[Any, np.ndarray, dict[str, Any]]:
+    """The vector env of a rollout, its corridor half-widths and its config: the native batched
+    env, or for a highway-env id Gymnasium's sync vector env of its single envs (one vehicle
+    per sub-env when ``params`` is a list)."""
+    from agv_env import HIGHWAY_IDS
+
+    scenario = env_kwargs.get("scenario")
+    if isinstance(scenario, str) and scenario in HIGHWAY_IDS:
+        import functools
+
+        import gymnasium as gym
+
+        kwargs = {k: v for k, v in env_kwargs.items() if k != "scenario"}
+        params = kwargs.pop("params", None)
+        per_env = list(params) if isinstance(params, (list, tuple)) else [params] * n
+        if len(per_env) != n:
+            raise ValueError(f"params lists {len(per_env)} vehicles for {n} episodes")
+        fns = [functools.partial(gym.make, scenario, **kwargs, **({} if p is None else {"params": p}))
+               for p in per_env]
+        venv = gym.vector.SyncVectorEnv(fns)
+        singles: list[Any] = [e.unwrapped for e in venv.envs]
+        corridor = np.array([e._core.meta[0, M_CORRIDOR] for e in singles])
+        return venv, corridor, singles[0].config
+    from agv_env.envs import TrackingVectorEnv
+
+    env = TrackingVectorEnv(n, **env_kwargs)
+    return env, env._core.meta[:, M_CORRIDOR].copy(), env.config
+
+
 def rollout(policy: Predictor, seeds: Sequence[int], fields: Sequence[str] = TRACE_FIELDS,
             **env_kwargs: Any) -> dict[str, Any]:
-    """One episode per seed, all in one :class:`agv_env.envs.TrackingVectorEnv`.
+    """One episode per seed, all in one vector env (:class:`agv_env.envs.TrackingVectorEnv`, or
+    for a highway-env id as ``scenario`` a sync vector env of its single envs).
 
     :param policy: anything with the SB3 ``predict`` protocol, batched
     :param seeds: reset seed of each episode (sub-env i is reset with ``seeds[i]``)
@@ -46,13 +88,10 @@ def rollout(policy: Predictor, seeds: Sequence[int], fields: Sequence[str] = TRA
         (N,) steps, ``terminated`` (N,), ``corridor`` (N,) half-width of each episode's corridor
         [m], ``compute_s`` (T,) seconds per batched ``predict`` call, and the env's ``config``
     """
-    from agv_env.envs import TrackingVectorEnv
-
     n = len(seeds)
-    env = TrackingVectorEnv(n, **env_kwargs)
+    env, corridor, config = _vector_env(n, dict(env_kwargs))
     obs, info = env.reset(seed=[int(s) for s in seeds])
-    corridor = env._core.meta[:, M_CORRIDOR].copy()
-    steps = max(1, round(env.config["horizon"] * env.config["control_frequency"]))
+    steps = max(1, round(config["horizon"] * config["control_frequency"]))
     out = {k: np.zeros((steps + 1, n)) for k in fields}
     actions = np.zeros((steps, n, 2))
     compute = np.zeros(steps)
@@ -86,7 +125,7 @@ def rollout(policy: Predictor, seeds: Sequence[int], fields: Sequence[str] = TRA
     env.close()
     return {**out, "actions": actions, "length": length, "terminated": terminated_any, "corridor": corridor,
             "compute_s": compute,
-            "config": env.config}
+            "config": config}
 
 
 def episode_table(traces: dict[str, Any]) -> list[dict[str, Any]]:

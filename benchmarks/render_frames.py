@@ -2,6 +2,8 @@
 
     python benchmarks/render_frames.py     # docs/random_road.png (a frame) and docs/random_roads.png
     python benchmarks/render_frames.py --scenario circle --steps 300 --out docs
+    python benchmarks/render_frames.py --scenario agv_env/Highway-v0 agv_env/Racetrack-v0 \
+        agv_env/HighwayLaneKeeping-v0 --steps 600     # highway-env's viewer: docs/Highway-v0.png, ...
 """
 
 from __future__ import annotations
@@ -20,8 +22,11 @@ from controllers import STSMC
 
 def frame(scenario: str, steps: int, seed: int) -> np.ndarray:
     """The rgb_array frame of STSMC ``default`` in the first tight bend after ``steps`` control
-    steps (or at the end of the episode)."""
-    env = gym.make("agv_env/Tracking-v0", scenario=scenario, render_mode="rgb_array")
+    steps (or at the end of the episode); for a highway-env id, after ``steps``."""
+    from agv_env.evaluation import make_env
+
+    env = make_env(scenario, render_mode="rgb_array")
+    road = scenario in agv_env.HIGHWAY_IDS
     ctrl = STSMC.for_env(env, preset="default")
     obs, _ = env.reset(seed=seed)
     k = 0
@@ -29,7 +34,7 @@ def frame(scenario: str, steps: int, seed: int) -> np.ndarray:
         a, _ = ctrl.predict(obs, episode_start=np.array([k == 0]))
         obs, _, terminated, truncated, _ = env.step(a)
         k += 1
-        bend = abs(obs[agv_env.OBS_INDEX["curvature_preview_0"]]) > 0.02
+        bend = road or abs(obs[agv_env.OBS_INDEX["curvature_preview_0"]]) > 0.02
         if terminated or truncated or (k >= steps and bend):
             break
     img = env.render()
@@ -73,7 +78,7 @@ def main(argv: list[str] | None = None) -> None:
     import matplotlib.pyplot as plt
 
     for scenario in args.scenario:
-        path = Path(args.out) / f"{scenario}.png"
+        path = Path(args.out) / f"{scenario.split('/')[-1]}.png"
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(path) as tmp:
             plt.imsave(tmp, frame(scenario, args.steps, args.seed), format="png")

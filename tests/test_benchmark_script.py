@@ -60,3 +60,16 @@ def test_render_frames_writes_pngs(tmp_path: Path) -> None:
                    env={**__import__("os").environ, "SDL_VIDEODRIVER": "dummy"})
     assert (tmp_path / "random_road.png").stat().st_size > 1000
     assert (tmp_path / "random_roads.png").stat().st_size > 1000
+
+
+def test_bench_highway_quick_prints_both_envs_of_every_row(tmp_path: Path) -> None:
+    res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_highway.py"), "--quick", "--out",
+                          str(tmp_path)], capture_output=True, text=True, timeout=600, check=True)
+    assert "| scenario | driver | steps/s | sim s / wall s" in res.stdout
+    data = json.loads((tmp_path / "bench_highway.json").read_text())
+    assert [(r["env"], r["anchor"], r["driver"]) for r in data["rows"]] == [
+        (ours, theirs, d) for ours, theirs in (("agv_env/Racetrack-v0", "racetrack-v1"),
+                                               ("agv_env/Highway-v0", "highway-fast-v0"),
+                                               ("agv_env/HighwayLaneKeeping-v0", "lane-keeping-v0"))
+        for d in ("random", "hold")]
+    assert all(r["sim_s_per_s"] > 0 and r["anchor_sim_s_per_s"] > 0 for r in data["rows"])

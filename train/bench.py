@@ -4,6 +4,7 @@ statistics as RL evaluation now expects (rliable, Agarwal et al. 2021).
     agv bench                          # the main job: shipped defaults, 10 seeds, into bench_out/
     agv bench --quick --out /tmp/b     # a smoke run in under a minute
     agv bench --controllers stsmc-pso ppo --scenarios circle --params thesis --seeds 20
+    agv bench --scenarios agv_env/Highway-v0 agv_env/Racetrack-v0 agv_env/HighwayLaneKeeping-v0 --no-heatmap
 
 Every episode runs through :func:`agv_env.evaluation.rollout` (one vector env per controller,
 scenario and parameter set, its seeds batched) and is scored by :mod:`agv_env.metrics`. Per
@@ -651,10 +652,11 @@ def check_out(out: Path, force: bool) -> None:
 
 
 def validate(args: BenchArgs) -> None:
-    from agv_env import ACTION_MODES, SCENARIO_NAMES
+    from agv_env import ACTION_MODES, HIGHWAY_IDS, SCENARIO_NAMES
 
     for what, given, valid in (("controller", args.controllers, CONTROLLER_NAMES),
-                               ("scenario", args.scenarios, SCENARIO_NAMES), ("parameter set", args.params, PARAM_SETS),
+                               ("scenario", args.scenarios, (*SCENARIO_NAMES, *HIGHWAY_IDS)),
+                               ("parameter set", args.params, PARAM_SETS),
                                ("action mode", args.modes, ACTION_MODES)):
         for name in given:
             if name not in valid:
@@ -736,7 +738,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--controllers", nargs="+", default=list(d.controllers), metavar="NAME",
                     help=f"controllers to run (default: {' '.join(d.controllers)}; "
                          f"also {' '.join(CONTROLLER_NAMES[10:])})")
-    ap.add_argument("--scenarios", nargs="+", default=list(d.scenarios), metavar="NAME", help="scenarios")
+    ap.add_argument("--scenarios", nargs="+", default=list(d.scenarios), metavar="NAME",
+                    help="scenario names (agv_env.SCENARIO_NAMES) or highway-env ids (agv_env.HIGHWAY_IDS)")
     ap.add_argument("--params", nargs="+", default=list(d.params), choices=PARAM_SETS, help="parameter sets")
     ap.add_argument("--modes", nargs="+", default=list(d.modes), metavar="MODE", help="action modes")
     ap.add_argument("--seeds", type=int, default=d.seeds, help="episodes (seeds 0..N-1) per case")

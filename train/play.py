@@ -3,9 +3,11 @@
     agv play --controller stsmc-pso --scenario double_lane_change --video lane_change.mp4
     agv play --controller ppo --scenario figure_eight --params thesis_perturbed --video eight.gif
     agv play --controller pid-pso --scenario circle --human
+    agv play --controller stsmc-default --scenario agv_env/Highway-v0 --video highway.gif
 
 The env's own ``rgb_array`` frames (reference path in blue, the driven trail in orange, the
-heading and speed errors in the strip below) with the controller, time and the lateral, heading
+heading and speed errors in the strip below; for the highway-env ids highway-env's viewer with
+the reference in blue) with the controller, time and the lateral, heading
 and speed errors written over each frame. ``.gif`` is written by Pillow, ``.mp4`` by moviepy
 (the dev extra); the file appears only once complete.
 """
@@ -25,14 +27,14 @@ VIDEO_SUFFIXES = (".gif", ".mp4")
 def frames(controller: str, scenario: str, params: str = "thesis", seed: int = 0, mode: str = "voltage",
            horizon: float = 20.0, fps: float = 25.0, human: bool = False, ppo: str | None = None) -> list[np.ndarray]:
     """Run one episode; the overlaid frames at ``fps`` (none with ``human``: a window instead)."""
-    import gymnasium as gym
 
     import agv_env  # noqa: F401 - registers the ids
+    from agv_env.evaluation import make_env
     from train.bench import env_kwargs, make_controller
 
     policy = make_controller(controller, mode, ppo)
     kwargs = env_kwargs(scenario, params, mode, horizon, seed)
-    env = gym.make("agv_env/Tracking-v0", render_mode="human" if human else "rgb_array", **kwargs)
+    env = make_env(kwargs.pop("scenario"), render_mode="human" if human else "rgb_array", **kwargs)
     every = max(1, round(env.unwrapped.config["control_frequency"] / fps))  # type: ignore[attr-defined]
     obs, info = env.reset(seed=seed)
     out: list[np.ndarray] = []
@@ -50,7 +52,8 @@ def frames(controller: str, scenario: str, params: str = "thesis", seed: int = 0
         if terminated or truncated:
             frame = env.render()
             if frame is not None:
-                out.append(overlay(np.asarray(frame), controller, info, "left the corridor" if terminated else "end"))
+                why = info.get("termination") or "left the corridor"
+                out.append(overlay(np.asarray(frame), controller, info, why if terminated else "end"))
             break
     env.close()
     return out
@@ -100,7 +103,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
 
     ap.add_argument("--controller", required=True, choices=CONTROLLER_NAMES, metavar="NAME",
                     help=f"one of {', '.join(CONTROLLER_NAMES)}")
-    ap.add_argument("--scenario", required=True, help="a scenario name (see agv_env.SCENARIO_NAMES)")
+    ap.add_argument("--scenario", required=True,
+                    help="a scenario name (agv_env.SCENARIO_NAMES) or a highway-env id (agv_env.HIGHWAY_IDS)")
     ap.add_argument("--params", default="thesis", choices=PARAM_SETS, help="parameter set")
     ap.add_argument("--seed", type=int, default=0, help="reset seed")
     ap.add_argument("--mode", default="voltage", help="action mode")
@@ -113,11 +117,11 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
 
 
 def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
-    from agv_env import SCENARIO_NAMES
+    from agv_env import HIGHWAY_IDS, SCENARIO_NAMES
 
     try:
-        if ns.scenario not in SCENARIO_NAMES:
-            raise ValueError(f"unknown scenario {ns.scenario!r}; valid: {', '.join(SCENARIO_NAMES)}")
+        if ns.scenario not in SCENARIO_NAMES and ns.scenario not in HIGHWAY_IDS:
+            raise ValueError(f"unknown scenario {ns.scenario!r}; valid: {', '.join((*SCENARIO_NAMES, *HIGHWAY_IDS))}")
         if ns.video and Path(ns.video).suffix not in VIDEO_SUFFIXES:
             raise ValueError(f"--video must end in {' or '.join(VIDEO_SUFFIXES)}, got {ns.video!r}")
         if not (np.isfinite(ns.fps) and ns.fps > 0):

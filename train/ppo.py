@@ -3,6 +3,7 @@
     agv train --scenario random_road circle --total-timesteps 2000000 --seed 0
     agv train --config run.json            # a JSON file of the fields below replaces the flags
     agv train --resume runs/<run>          # continue an interrupted run from its last checkpoint
+    agv train --scenario agv_env/Highway-v0 --n-envs 8 --batch-size 256   # a highway-env id
 
 Every run writes ``<out>/<scenario>__<mode>__s<seed>__<time>/``: ``args.json``, ``tb/``
 (TensorBoard), ``checkpoints/<timesteps>/`` (model with its optimizer, VecNormalize statistics,
@@ -162,9 +163,14 @@ def validate(args: TrainArgs) -> None:
         raise ValueError(f"unknown lr_schedule {args.lr_schedule!r}; valid choices: {', '.join(LR_SCHEDULES)}")
     if args.action_mode not in ACTION_MODES:
         raise ValueError(f"unknown action_mode {args.action_mode!r}; valid choices: {', '.join(ACTION_MODES)}")
+    from agv_env import HIGHWAY_IDS
+
     for name in args.scenario:
-        if name not in SCENARIO_NAMES:
-            raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIO_NAMES)}")
+        if name not in SCENARIO_NAMES and name not in HIGHWAY_IDS:
+            raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIO_NAMES)} or one "
+                             f"highway-env id: {', '.join(HIGHWAY_IDS)}")
+    if highway_id(args) is None and any(name in HIGHWAY_IDS for name in args.scenario):
+        raise ValueError(f"a highway-env id trains alone, not in a list: {args.scenario}")
     for name in ("total_timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "checkpoint_every", "eval_every",
                  "eval_episodes"):
         if int(getattr(args, name)) < 1:
@@ -176,9 +182,15 @@ def validate(args: TrainArgs) -> None:
     taken = sorted(set(args.env_options) & set(OWN_ENV_KEYS))
     if taken:
         raise ValueError(f"env_options may not set {taken}: they have their own fields ({', '.join(OWN_ENV_KEYS)})")
-    from agv_env import make_config
+    kwargs = env_kwargs(args)  # a bad key or value raises ValueError naming it
+    if highway_id(args) is None:
+        from agv_env import make_config
 
-    make_config(env_kwargs(args))  # a bad key or value raises ValueError naming it
+        make_config(kwargs)
+    else:
+        import gymnasium as gym
+
+        gym.make(kwargs.pop("scenario"), **kwargs).close()
 
 
 OWN_ENV_KEYS = ("scenario", "action_mode", "randomize", "horizon")
@@ -191,8 +203,44 @@ def env_kwargs(args: TrainArgs) -> dict[str, Any]:
             "horizon": args.horizon, **args.env_options}
 
 
+def highway_id(args: TrainArgs) -> str | None:
+    """The highway-env id a run trains on (its only scenario), or None."""
+    from agv_env import HIGHWAY_IDS
+
+    return args.scenario[0] if len(args.scenario) == 1 and args.scenario[0] in HIGHWAY_IDS else None
+
+
+def make_vec_env(args: TrainArgs, n: int) -> Any:
+    """The SB3 VecEnv of a run: the batched adapter over the core, or for a highway-env id SB3's
+    DummyVecEnv of its single envs."""
+    hid = highway_id(args)
+    if hid is None:
+        from agv_env.sb3 import TrackingVecEnv
+
+        return TrackingVecEnv(n, full_info=False, **env_kwargs(args))
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    kwargs = env_kwargs(args)
+    kwargs.pop("scenario")
+
+    def one() -> Any:
+        return gym.make(hid, **kwargs)
+
+    return DummyVecEnv([one] * n)
+
+
+def _env_rngs(venv: Any) -> list[np.random.Generator]:
+    """The generators of the sub-envs of a run's (normalized) VecEnv."""
+    inner = venv.venv
+    if hasattr(inner, "_rngs"):
+        return list(inner._rngs or [])
+    return [e.unwrapped.np_random for e in inner.envs]
+
+
 def run_name(args: TrainArgs) -> str:
-    return f"{'+'.join(args.scenario)}__{args.action_mode}__s{args.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
+    name = "+".join(s.replace("/", "-") for s in args.scenario)
+    return f"{name}__{args.action_mode}__s{args.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
 
 
 # --- checkpoints ------------------------------------------------------------------------------
@@ -203,7 +251,7 @@ def _rng_state(venv: Any) -> dict[str, Any]:
             # the legacy global state is what SB3's set_random_seed seeds, so it is what to keep
             "numpy": base64.b64encode(pickle.dumps(np.random.get_state())).decode(),  # noqa: NPY002
             "torch": base64.b64encode(torch.get_rng_state().numpy().tobytes()).decode(),
-            "envs": [g.bit_generator.state for g in (venv.venv._rngs or [])]}
+            "envs": [g.bit_generator.state for g in _env_rngs(venv)]}
 
 
 def _restore_rng_state(state: dict[str, Any], venv: Any) -> None:
@@ -216,7 +264,12 @@ def _restore_rng_state(state: dict[str, Any], venv: Any) -> None:
         rngs = [np.random.default_rng() for _ in state["envs"]]
         for g, s in zip(rngs, state["envs"]):
             g.bit_generator.state = s
-        venv.venv._rngs = rngs
+        inner = venv.venv
+        if hasattr(inner, "_rngs"):
+            inner._rngs = rngs
+        else:
+            for e, g in zip(inner.envs, rngs):
+                e.unwrapped.np_random = g
 
 
 def save_checkpoint(run_dir: Path, model: Any, wall_s: float = 0.0) -> Path:
@@ -299,8 +352,6 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from agv_env.sb3 import TrackingVecEnv
-
     if resume is not None:
         run_dir = Path(resume)
         try:
@@ -317,9 +368,9 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
 
     # --- seeding: everything random below draws from these ---------------------------------
     set_random_seed(args.seed)  # Python, numpy, torch
-    venv = TrackingVecEnv(args.n_envs, full_info=False, **env_kwargs(args))
+    venv = make_vec_env(args, args.n_envs)
     venv.seed(args.seed)
-    eval_raw = TrackingVecEnv(args.eval_episodes, full_info=False, **env_kwargs(args))
+    eval_raw = make_vec_env(args, args.eval_episodes)
     eval_raw.seed(EVAL_SEED)
     # ------------------------------------------------------------------------------------------
 
@@ -444,13 +495,22 @@ class TrainedPolicy:
         self.action_mode = action_mode
 
     def normalize(self, observation: np.ndarray) -> np.ndarray:
-        """VecNormalize's own transform of raw observations."""
+        """VecNormalize's own transform of raw observations.
+
+        A policy trained on the core envs' 19 fields reads the first 19 of a longer observation
+        (the highway ids' add ``gap`` and ``closing_speed`` after the same 19)."""
         obs = np.asarray(observation, dtype=np.float32)
+        dim = int(self.model.observation_space.shape[0])
+        if obs.shape[-1] > dim:
+            obs = obs[..., :dim]
+        elif obs.shape[-1] < dim:
+            raise ValueError(f"this policy reads {dim} observation fields, got {obs.shape[-1]}")
         return obs if self.normalization is None else self.normalization.normalize_obs(obs)
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        """Actions for single ``(19,)`` or batched ``(n, 19)`` raw observations."""
+        """Actions for single ``(19,)`` or batched ``(n, 19)`` raw observations (longer ones: see
+        :meth:`normalize`)."""
         obs = np.asarray(observation)
         if not np.all(np.isfinite(obs)):
             raise ValueError("observation contains non-finite values")

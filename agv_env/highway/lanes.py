@@ -1,7 +1,8 @@
 """The ego lane's centreline, taken from a highway-env road at reset as a polyline.
 
 The reference of the highway-env scenarios: from the ego's projection on its lane, the lane's
-centreline followed through the road network (same lane id where the next segment has it), long
+centreline followed through the road network (same lane id where the next segment has it; where
+two segments overlap, the next one is joined at the projection of the last point), long
 enough for the episode, with heading, curvature and a speed profile, so no step searches lanes.
 Beyond the network's last node the centreline continues straight.
 """
@@ -97,6 +98,8 @@ def centreline(network: Any, lane_index: tuple[str, str, int], s0: float, length
             lanes.append(index)
         index = _next_lane(network, index)
         start = 0.0
+        if index is not None and pts:  # lanes of a join may overlap (racetrack-v1's do): no step back
+            start = max(0.0, float(network.get_lane(index).local_coordinates(pts[-1][-1])[0]))
     if not pts:
         raise ValueError(f"lane {lane_index} has no length left after s = {s0:.2f} m")
     xy = np.concatenate(pts)
