@@ -33,6 +33,7 @@ perf: $(STAMP)
 	$(BIN)/python benchmarks/bench_tuning.py
 	$(BIN)/python benchmarks/controller_report.py
 	$(BIN)/python benchmarks/bench_train.py
+	$(BIN)/python benchmarks/bench_highway.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check agv_env controllers train tests benchmarks

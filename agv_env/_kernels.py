@@ -58,6 +58,7 @@ from agv_env.layout import (
     P_DN,
     P_DR,
     P_DREAL,
+    P_DV,
     P_INV_IZ,
     P_INV_L,
     P_INV_M,
@@ -427,9 +428,11 @@ def advance_one(s, p, cfg, a0, a1):  # type: ignore[no-untyped-def]
     if mode == MODE_IDEAL:  # us: road-wheel angle, ud: acceleration, applied at once
         s[S_DRATE] = (us - s[S_DELTA]) / cfg[C_DTCTRL]
         s[S_DELTA] = us
+        # the ideal drive tops out where the drive motor does (its no-load speed, Vmax / kb)
+        v_top = p[P_DV] / p[P_DKB] * p[P_RW] / p[P_DN]
         for _ in range(nsub):
             vx0 = s[S_VX]
-            vx1 = vx0 + ud * dt
+            vx1 = min(max(vx0 + ud * dt, -v_top), v_top)
             body_rk4(p, tyre, dt, s, us, us, vx0, vx1)
             s[S_VX] = vx1
         s[S_DW] = s[S_VX] * p[P_DN] / p[P_RW]

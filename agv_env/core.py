@@ -396,6 +396,18 @@ class TrackingCore:
         self._no_options = np.full(3, np.nan)
         self._plain = len(self.scenarios) == 1 and entries[0] is not None and not cfg["randomize"]
 
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        for name in ("info", "rew", "reward"):  # views into out: pickling would copy them apart
+            state.pop(name)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.info = self.out[:, :L.N_INFO]
+        self.rew = self.out[:, L.OUT_REWARD0:L.OUT_REWARD]
+        self.reward = self.out[:, L.OUT_REWARD]
+
     def _entry(self, k: int, row: int) -> np.ndarray:
         """Meta row of scenario k for vehicle ``row`` (its road slot for procedural roads)."""
         e = self._entries[k]
@@ -493,6 +505,13 @@ class TrackingCore:
                 self.P[rows] = pack_params(new_params, self.dt_sim)
         K.init_rows(self.S, self.P, self.bank, self.meta, self._c, rows, unit, self._noise, fixed, self.obs,
                     self.out, self.flags)
+
+    def termination(self, row: int) -> str:
+        """Why vehicle ``row``'s episode terminated at the last step: ``"non_finite"`` (its state
+        is not finite), ``"corridor"`` (beyond its corridor), or ``""`` (it did not)."""
+        if not self.flags[row, 0]:
+            return ""
+        return "corridor" if np.isfinite(self.S[row]).all() else "non_finite"
 
     # -- step -----------------------------------------------------------------------------------
     def step(self, actions: np.ndarray, skip: np.ndarray | None = None) -> None:

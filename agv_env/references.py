@@ -15,6 +15,7 @@ search (see :func:`agv_env._kernels.project`).
 from __future__ import annotations
 
 import inspect
+import math
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -311,13 +312,17 @@ def double_lane_change(duration: float, speed: float = 60.0 / 3.6, vehicle_width
 
 def load_waypoints(path: str | os.PathLike[str]) -> np.ndarray:
     """Read waypoints from a CSV file: rows ``x,y`` or ``x,y,speed`` [m, m, m/s]; one optional
-    header line. Raises ValueError naming the file and line of the first bad row."""
+    header line; blank lines, ``#`` comments and a UTF-8 byte-order mark are skipped. Raises
+    ValueError naming the file and line of the first bad row (not numbers, a wrong column count,
+    NaN or inf)."""
     rows: list[list[float]] = []
     try:
-        with open(path, encoding="utf-8") as fh:
+        with open(path, encoding="utf-8-sig") as fh:
             lines = fh.read().splitlines()
     except OSError as exc:
         raise ValueError(f"cannot read waypoint file {os.fspath(path)!r}: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"waypoint file {os.fspath(path)!r} is not UTF-8 text (byte {exc.start})") from exc
     for lineno, line in enumerate(lines, 1):
         text = line.strip()
         if not text or text.startswith("#"):
@@ -333,6 +338,8 @@ def load_waypoints(path: str | os.PathLike[str]) -> np.ndarray:
         if len(values) not in (2, 3) or (rows and len(values) != len(rows[0])):
             raise ValueError(f"{os.fspath(path)}:{lineno}: expected 2 or 3 columns like the first "
                              f"row, got {len(values)}: {text!r}")
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError(f"{os.fspath(path)}:{lineno}: values must be finite, got {text!r}")
         rows.append(values)
     if not rows:
         raise ValueError(f"waypoint file {os.fspath(path)!r} has no rows")

@@ -159,7 +159,8 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
 
     ## Episode End
     Terminated when |lateral_error| exceeds ``max_lateral_error`` (4 m; 25 m for the heading step) or the state is not
-    finite; truncated after ``horizon`` seconds (20 s, 2000 steps at 100 Hz).
+    finite, with the reason in ``info["termination"]`` (``"corridor"`` or ``"non_finite"``; ``""``
+    otherwise); truncated after ``horizon`` seconds (20 s, 2000 steps at 100 Hz).
 
     ## Arguments
     ``scenario``, ``action_mode`` (voltage | setpoint | ideal), ``tyre_model`` (atan | linear |
@@ -217,7 +218,9 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
             self._record()
         if self.render_mode == "human":
             self.render()
-        return self._observation(), info_dict(core.out[0].tolist())  # reward terms are 0 at reset
+        info = info_dict(core.out[0].tolist())  # reward terms are 0 at reset
+        info["termination"] = ""
+        return self._observation(), info
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         core = self._core
@@ -225,6 +228,7 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
         values = core.out[0].tolist()
         info = info_dict(values)
         terminated, truncated = core.flags[0].tolist()
+        info["termination"] = core.termination(0) if terminated else ""
         if self.render_mode is not None:
             self._record()
             if self.render_mode == "human":
@@ -310,7 +314,11 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
             if done[0]:
                 self._trail = []
             self._record()
-        return self._observations(), rewards, terminated, truncated, self._infos()
+        infos = self._infos()
+        if terminated.any():  # why, for the sub-envs that terminated (masked like any key)
+            infos["termination"] = np.array([core.termination(i) for i in range(self.num_envs)], dtype=object)
+            infos["_termination"] = terminated
+        return self._observations(), rewards, terminated, truncated, infos
 
     def _observations(self) -> np.ndarray:
         obs = self._core.obs.copy()

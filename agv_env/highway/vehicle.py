@@ -41,7 +41,7 @@ class AGVVehicle(Vehicle):
         self._row = 0
         self._lane_stale = False
         super().__init__(road, position, heading, speed, predition_type)
-        self.command = np.zeros(2)
+        self._action = np.zeros((1, 2))
 
     # -- binding --------------------------------------------------------------------------------
     def attach(self, core: Any, row: int, lanes: tuple[tuple[str, str, int], ...], lane_of_row: np.ndarray) -> None:
@@ -58,11 +58,15 @@ class AGVVehicle(Vehicle):
         self.LENGTH = p.wheelbase + 2.0 * OVERHANG
         self.WIDTH = p.width
         self.diagonal = math.hypot(self.LENGTH, self.WIDTH)
-        self._action = np.zeros((core.num_envs, 2))
-        self.command = self._action[self._row]  # a view: act() writes the core's action row
+        self._action = np.zeros((core.num_envs, 2))  # the core's action rows (this vehicle's: act())
         self.crashed = False
         self.impact = None
         self._lane_stale = True
+
+    @property
+    def command(self) -> np.ndarray:
+        """The stored normalized action [steering, drive]."""
+        return self._action[self._row].copy()
 
     @property
     def attached(self) -> bool:
@@ -153,7 +157,7 @@ class AGVVehicle(Vehicle):
         """Store a normalized action ``[steering, drive]`` (the core envs' action space) to be
         applied at the next steps; ``None`` (highway-env's ``road.act()``) keeps the last one."""
         if action is not None:
-            self.command[:] = np.reshape(action, 2)
+            self._action[self._row] = np.reshape(action, 2)
 
     def step(self, dt: float) -> None:
         """Advance the AGV by ``dt`` [s] (rounded to whole control periods of its core, at least
