@@ -78,7 +78,7 @@ class TrackingVecEnv(VecEnv):
             for i in rows:
                 infos[i]["terminal_observation"] = core.obs[i].copy()
                 infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-                infos[i]["termination"] = core.termination(i)
+                infos[i]["termination"] = core.termination(int(i))
             core.reset_rows(rows, [self._rngs[i] for i in rows])
         return core.obs.copy(), rewards, dones, infos
 
