@@ -90,6 +90,11 @@ def rollout(policy: Predictor, seeds: Sequence[int], fields: Sequence[str] = TRA
     """
     n = len(seeds)
     env, corridor, config = _vector_env(n, dict(env_kwargs))
+    mode = getattr(policy, "action_mode", None)
+    if mode is not None and mode != config["action_mode"]:
+        env.close()
+        raise ValueError(f"the policy acts in action_mode {mode!r} but the env's is {config['action_mode']!r}; "
+                         "build it for the env's mode (e.g. Controller.for_env(env))")
     obs, info = env.reset(seed=[int(s) for s in seeds])
     steps = max(1, round(config["horizon"] * config["control_frequency"]))
     out = {k: np.zeros((steps + 1, n)) for k in fields}

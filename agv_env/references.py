@@ -312,10 +312,12 @@ def double_lane_change(duration: float, speed: float = 60.0 / 3.6, vehicle_width
 
 def load_waypoints(path: str | os.PathLike[str]) -> np.ndarray:
     """Read waypoints from a CSV file: rows ``x,y`` or ``x,y,speed`` [m, m, m/s]; one optional
-    header line; blank lines, ``#`` comments and a UTF-8 byte-order mark are skipped. Raises
+    header line (the first with content); blank lines, ``#`` comments and a UTF-8 byte-order mark
+    are skipped. Raises
     ValueError naming the file and line of the first bad row (not numbers, a wrong column count,
     NaN or inf)."""
     rows: list[list[float]] = []
+    header = False
     try:
         with open(path, encoding="utf-8-sig") as fh:
             lines = fh.read().splitlines()
@@ -331,15 +333,16 @@ def load_waypoints(path: str | os.PathLike[str]) -> np.ndarray:
         try:
             values = [float(c) for c in cells]
         except ValueError:
-            if not rows and lineno == 1:
-                continue  # a header line
+            if not rows and not header:
+                header = True  # the first line with content may be a header
+                continue
             raise ValueError(f"{os.fspath(path)}:{lineno}: not numbers: {text!r} "
                              "(expected 'x,y' or 'x,y,speed')") from None
         if len(values) not in (2, 3) or (rows and len(values) != len(rows[0])):
             raise ValueError(f"{os.fspath(path)}:{lineno}: expected 2 or 3 columns like the first "
                              f"row, got {len(values)}: {text!r}")
         if not all(math.isfinite(v) for v in values):
-            raise ValueError(f"{os.fspath(path)}:{lineno}: values must be finite, got {text!r}")
+            raise ValueError(f"{os.fspath(path)}:{lineno}: not finite (values must be finite numbers): {text!r}")
         rows.append(values)
     if not rows:
         raise ValueError(f"waypoint file {os.fspath(path)!r} has no rows")

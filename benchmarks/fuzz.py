@@ -113,7 +113,7 @@ def run_case(case: dict[str, Any], steps: int, seed: int) -> dict[str, Any]:
         env = gym.make_vec(case["id"], num_envs=n_envs, **kw)
     space = env.single_observation_space if case["kind"] == "vector" else env.observation_space
     low, high = space.low, space.high
-    n_steps = max(1, steps // n_envs)
+    n_steps = max(1, -(-steps // n_envs))  # at least ``steps``
     actions = GENERATORS[case["generator"]](rng, n_steps, n_envs)
     findings: list[str] = []
     episodes = n_envs

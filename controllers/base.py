@@ -147,6 +147,12 @@ class ScriptedController:
         Fields after the 19 of ``agv_env.OBS_FIELDS`` (the highway ids' ``gap`` and
         ``closing_speed``) are ignored: the laws track the reference and never read traffic.
 
+        Bad observations: NaN or inf raises ``ValueError`` before any memory changes; huge
+        finite values give saturated actions in [-1, 1] and leave the memory finite (tested). The
+        controller cannot see the env's action mode: :func:`agv_env.evaluation.rollout` and
+        ``agv bench`` refuse a controller built for another mode (``self.action_mode``);
+        :meth:`for_env` builds one for an env's mode.
+
         Memory (integrals, filter states) is kept per env and cleared for row i when
         ``episode_start[i]`` is true, and for all rows when the batch size changes or after
         :meth:`reset`. ``state`` is passed through (SB3's recurrent slot); ``deterministic`` is
@@ -178,6 +184,10 @@ class ScriptedController:
         dem = np.empty((n, 2))
         self._step(obs, reset, act, dem)
         np.clip(act, -1.0, 1.0, out=act)
+        bad = ~np.isfinite(act).all(axis=1)
+        if bad.any():  # never seen (the laws saturate), but a NaN must not reach the env: hold, forget
+            act[bad] = 0.0
+            self._n = 0  # every row starts afresh at the next call
         self.last_demands = dem
         return (act[0] if single else act), state
 

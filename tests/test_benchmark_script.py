@@ -73,3 +73,16 @@ def test_bench_highway_quick_prints_both_envs_of_every_row(tmp_path: Path) -> No
                                                ("agv_env/HighwayLaneKeeping-v0", "lane-keeping-v0"))
         for d in ("random", "hold")]
     assert all(r["sim_s_per_s"] > 0 and r["anchor_sim_s_per_s"] > 0 for r in data["rows"])
+
+
+def test_fuzz_sample_finds_nothing_on_every_id_and_mode(tmp_path: Path) -> None:
+    res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "fuzz.py"), "--steps", "40000", "--out",
+                          str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout[-3000:]
+    summary = json.loads((tmp_path / "fuzz.json").read_text())["summary"]
+    assert summary["steps"] >= 40000 and summary["findings"] == []
+    import agv_env
+
+    assert set(summary["ids"]) == set(agv_env.ENV_IDS) | set(agv_env.HIGHWAY_IDS)
+    assert summary["generators"] == ["uniform", "out_of_range", "extreme", "sign_flip", "bang_bang"]
+    print(res.stdout.splitlines()[0])  # how many sequences and steps it ran

@@ -433,3 +433,41 @@ def test_controllers_and_train_use_only_public_agv_env_names() -> None:
                  for n, line in enumerate(path.read_text().splitlines(), 1)
                  if line.lstrip().startswith(("import", "from")) and private.search(line)]
     assert not offenders, offenders
+
+
+@pytest.mark.parametrize("name", ["stsmc", "fopid", "pid"])
+@pytest.mark.parametrize("mode", ["voltage", "setpoint", "ideal"])
+def test_bad_observations_raise_or_saturate_and_never_poison_memory(name: str, mode: str) -> None:
+    from controllers import CONTROLLERS
+
+    cls = CONTROLLERS[name]
+    ctrl = cls.from_preset("default", action_mode=mode)
+    normal = np.zeros((2, 19), np.float32)
+    normal[:, 3] = [0.5, -0.2]  # some lateral error
+    ctrl.predict(normal)
+    for bad in (np.nan, np.inf, -np.inf):
+        obs = normal.copy()
+        obs[1, 0] = bad
+        with pytest.raises(ValueError, match="non-finite"):
+            ctrl.predict(obs)
+    twin = cls.from_preset("default", action_mode=mode)
+    twin.predict(normal)
+    np.testing.assert_array_equal(ctrl.predict(normal)[0], twin.predict(normal)[0])  # the raise changed nothing
+    huge = np.full((2, 19), 3e38, np.float32)
+    huge[1] *= -1
+    for _ in range(100):
+        action, _ = ctrl.predict(huge)
+        assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
+    memory = [v for v in vars(ctrl).values() if isinstance(v, np.ndarray) and v.dtype.kind == "f"]
+    assert all(np.all(np.isfinite(v)) for v in memory)
+    # an episode boundary clears the rows: afterwards it acts like a fresh controller
+    after, _ = ctrl.predict(normal, episode_start=np.array([True, True]))
+    np.testing.assert_array_equal(after, cls.from_preset("default", action_mode=mode).predict(normal)[0])
+
+
+def test_a_controller_of_another_action_mode_is_refused_by_rollout() -> None:
+    from agv_env.evaluation import rollout
+    from controllers import STSMC
+
+    with pytest.raises(ValueError, match="action_mode 'setpoint' but the env's is 'voltage'"):
+        rollout(STSMC.from_preset("default", action_mode="setpoint"), [0], scenario="circle", horizon=0.1)

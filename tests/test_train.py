@@ -166,3 +166,34 @@ def test_rl_zoo_trains_on_the_ids_with_the_shipped_hyperparams(tmp_path: Path) -
     assert "total_timesteps | 8192" in res.stdout
     (run,) = (tmp_path / "ppo").iterdir()
     assert (run / "agv_env-RandomRoad-v0.zip").exists()
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.2, 0.45])
+def test_sigint_at_any_moment_resumes_to_the_requested_timesteps(tmp_path: Path, delay: float) -> None:
+    cfg = tmp_path / "run.json"
+    cfg.write_text(json.dumps({"total_timesteps": 8192, "n_envs": 8, "n_steps": 64, "batch_size": 256,
+                               "n_epochs": 2, "horizon": 2.0, "checkpoint_every": 512, "eval_every": 4096,
+                               "eval_episodes": 2, "progress_bar": False, "out": str(tmp_path / "runs")}))
+    cmd = [sys.executable, "-m", "train.cli", "train", "--config", str(cfg)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        runs = [p for p in (tmp_path / "runs").glob("*") if p.is_dir()] if (tmp_path / "runs").exists() else []
+        if runs and (runs[0] / "latest.json").exists():
+            break
+        time.sleep(0.02)
+    time.sleep(delay)  # somewhere inside a rollout or an update
+    os.kill(proc.pid, signal.SIGINT)
+    proc.wait(timeout=120)
+    run = _run_dir(tmp_path / "runs")
+    if (run / "model.zip").exists():
+        pytest.skip("the run finished before the interrupt")
+    saved = json.loads((run / "latest.json").read_text())["num_timesteps"]
+    assert saved % 512 == 0  # a whole number of rollouts: nothing counted that was not learned from
+    res = subprocess.run([sys.executable, "-m", "train.cli", "train", "--resume", str(run)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    from stable_baselines3 import PPO
+
+    assert json.loads((run / "latest.json").read_text())["num_timesteps"] == 8192
+    assert PPO.load(run / "model.zip", device="cpu").num_timesteps == 8192

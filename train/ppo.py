@@ -315,11 +315,14 @@ def _callbacks(run_dir: Path, args: TrainArgs, eval_env: Any, clock: Any) -> lis
         def __init__(self) -> None:
             super().__init__()
             self.last = -1
+            self.learned = -1
 
         def _on_training_start(self) -> None:
-            self.last = int(self.model.num_timesteps)
+            self.last = self.learned = int(self.model.num_timesteps)
 
         def _on_rollout_start(self) -> None:
+            # the count of the steps the policy has learned from: a Ctrl-C mid-rollout saves this
+            self.learned = int(self.model.num_timesteps)
             if self.model.num_timesteps - self.last >= args.checkpoint_every:
                 save_checkpoint(run_dir, self.model, clock())
                 self.last = int(self.model.num_timesteps)
@@ -396,10 +399,15 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
     eval_env = VecNormalize(VecMonitor(eval_raw), training=False, norm_reward=False, gamma=args.gamma)
     remaining = args.total_timesteps - int(model.num_timesteps)
     if remaining > 0:
+        callbacks = _callbacks(run_dir, args, eval_env, clock)
         try:
-            model.learn(remaining, callback=_callbacks(run_dir, args, eval_env, clock),
+            model.learn(remaining, callback=callbacks,
                         reset_num_timesteps=ckpt is None, tb_log_name="ppo", progress_bar=args.progress_bar)
         except KeyboardInterrupt:  # Ctrl-C: keep what was learned since the last checkpoint too
+            # the rollout in progress is dropped: its steps were not learned from (the weights are
+            # those of the last update), so the count goes back to where that rollout began
+            if callbacks[0].learned >= 0:
+                model.num_timesteps = callbacks[0].learned
             save_checkpoint(run_dir, model, clock())
             raise
     save_checkpoint(run_dir, model, clock())
