@@ -1,6 +1,7 @@
 # Two entry points that do all set-up on a fresh machine:
 #   make bench  - the main job: agv bench (every controller, PPO included, on every scenario) on
-#                 shipped defaults, into benchmarks/results/bench/ (replaced on each run), and
+#                 shipped defaults, into benchmarks/results/bench/ (replaced on each run), the
+#                 same on the highway-env ids into benchmarks/results/bench_highway/, and
 #                 agv reproduce (the thesis's tables) into benchmarks/results/reproduce/
 #   make test   - the test suite (ruff, mypy, pytest)
 # and: make perf (the speed benchmarks), make reproduce (the thesis's tables)
@@ -21,8 +22,11 @@ $(STAMP): pyproject.toml Makefile
 
 install: $(STAMP)
 
+HIGHWAY_IDS := agv_env/Highway-v0 agv_env/Racetrack-v0 agv_env/HighwayLaneKeeping-v0
+
 bench: $(STAMP)
 	$(BIN)/agv bench --out benchmarks/results/bench --force
+	$(BIN)/agv bench --scenarios $(HIGHWAY_IDS) --no-heatmap --out benchmarks/results/bench_highway --force
 	$(BIN)/agv reproduce --out benchmarks/results/reproduce --force --quiet
 
 reproduce: $(STAMP)

@@ -295,3 +295,15 @@ def test_agv_train_bench_and_play_accept_highway_ids(tmp_path: Path) -> None:
     with Image.open(video) as im:
         assert im.n_frames > 20
     assert main(["play", "--controller", "ppo", "--scenario", "agv_env/Nowhere-v0", "--video", str(video)]) == 2
+
+
+def test_human_mode_draws_a_window_each_step() -> None:
+    env = gym.make("agv_env/Racetrack-v0", render_mode="human", horizon=0.05)
+    env.reset(seed=0)  # under SDL's dummy driver in the test run: a window nobody sees
+    for _ in range(5):
+        _, _, terminated, truncated, _ = env.step(np.zeros(2, np.float32))
+        if terminated or truncated:
+            break
+    assert env.unwrapped._viewer is not None and not env.unwrapped._viewer.offscreen
+    assert env.render() is None
+    env.close()

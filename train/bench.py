@@ -684,10 +684,14 @@ def bench(args: BenchArgs, masses: Sequence[float] = MASS_SCALES,
     with atomic_folder(out) as tmp:
         if args.plots:
             mode = args.modes[0]
-            for case in ("sine_heading", "constant_heading"):
+            from agv_env import HIGHWAY_IDS
+
+            # the thesis's two test cases (always, as the thesis plots them), and each highway-env id run
+            cases = ("sine_heading", "constant_heading", *(s for s in args.scenarios if s in HIGHWAY_IDS))
+            for case in cases:
                 if bar:
                     bar(f"time series {case}")
-                traces = plot_time_series(args, case, mode, tmp / f"timeseries_{case}.png")
+                traces = plot_time_series(args, case, mode, tmp / f"timeseries_{case.split('/')[-1]}.png")
                 if case == "constant_heading" and traces:
                     results["step_response"] = plot_step_response(traces, tmp / "step_response.png")
             if any(a["mode"] == mode for a in stats["aggregate"]):
