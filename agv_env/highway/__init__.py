@@ -7,6 +7,13 @@ extra); the ids ``agv_env/HighwayLaneKeeping-v0``, ``agv_env/Racetrack-v0`` and
 
 from __future__ import annotations
 
+try:
+    import highway_env  # noqa: F401
+except ImportError as exc:  # pragma: no cover - the highway extra is installed in the test env
+    from gymnasium.error import DependencyNotInstalled
+
+    raise DependencyNotInstalled("the highway-env scenarios need highway-env: pip install 'agv-env[highway]'") from exc
+
 from agv_env.highway.envs import (
     GAP_RANGE,
     TERMINATIONS,
