@@ -71,28 +71,17 @@ def _single_trajectories(env_id: str, seed: int, n: int, steps: int) -> np.ndarr
     return out
 
 
-@pytest.mark.parametrize("env_id", CORE_IDS)
-def test_make_vec_sync_async_and_native_agree_with_single_envs(env_id: str) -> None:
-    n, steps = 3, 60
+@pytest.mark.parametrize(("env_id", "modes", "n", "steps"), [
+    (CORE_IDS[0], ("native", "sync", "async"), 3, 60),
+    (CORE_IDS[1], ("native", "sync", "async"), 3, 60),
+    ("agv_env/Highway-v0", ("sync", "async"), 2, 40),  # no native vector env: each sub-env owns a road
+])
+def test_make_vec_modes_agree_with_single_envs(env_id: str, modes: tuple[str, ...], n: int, steps: int) -> None:
     expected = _single_trajectories(env_id, 5, n, steps)
-    for mode in ("native", "sync", "async"):
+    for mode in modes:
         kwargs = {} if mode == "native" else {"vectorization_mode": mode}
         envs = gym.make_vec(env_id, num_envs=n, randomize=True, **kwargs)
         obs, _ = envs.reset(seed=5)
-        got = [obs]
-        for k in range(steps):
-            obs, *_ = envs.step(np.tile(ACTIONS[k], (n, 1)))
-            got.append(obs)
-        envs.close()
-        np.testing.assert_array_equal(np.stack(got, axis=1), expected, err_msg=mode)
-
-
-def test_highway_sync_and_async_vector_envs_agree_with_single_envs() -> None:
-    n, steps = 2, 40
-    expected = _single_trajectories("agv_env/Highway-v0", 8, n, steps)
-    for mode in ("sync", "async"):
-        envs = gym.make_vec("agv_env/Highway-v0", num_envs=n, vectorization_mode=mode, randomize=True)
-        obs, _ = envs.reset(seed=8)
         got = [obs]
         for k in range(steps):
             obs, *_ = envs.step(np.tile(ACTIONS[k], (n, 1)))

@@ -81,7 +81,9 @@ def test_train_rejects_bad_arguments(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_sigkilled_run_resumes_to_the_requested_timesteps(tmp_path: Path) -> None:
+def _start_run(tmp_path: Path, min_checkpoint: int) -> tuple[subprocess.Popen[bytes], int | None]:
+    """Start an 8192-step training run; return once it has a checkpoint of at least
+    ``min_checkpoint`` steps (with that count), or after 120 s (with None)."""
     cfg = tmp_path / "run.json"
     cfg.write_text(json.dumps({"total_timesteps": 8192, "n_envs": 8, "n_steps": 64, "batch_size": 256,
                                "n_epochs": 2, "horizon": 2.0, "checkpoint_every": 512, "eval_every": 4096,
@@ -89,14 +91,18 @@ def test_sigkilled_run_resumes_to_the_requested_timesteps(tmp_path: Path) -> Non
     cmd = [sys.executable, "-m", "train.cli", "train", "--config", str(cfg)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.time() + 120
-    latest = None
     while time.time() < deadline:
         runs = [p for p in (tmp_path / "runs").glob("*") if p.is_dir()] if (tmp_path / "runs").exists() else []
         if runs and (runs[0] / "latest.json").exists():
-            latest = json.loads((runs[0] / "latest.json").read_text())["num_timesteps"]
-            if latest >= 1024:
-                break
-        time.sleep(0.05)
+            latest = int(json.loads((runs[0] / "latest.json").read_text())["num_timesteps"])
+            if latest >= min_checkpoint:
+                return proc, latest
+        time.sleep(0.02)
+    return proc, None
+
+
+def test_sigkilled_run_resumes_to_the_requested_timesteps(tmp_path: Path) -> None:
+    proc, latest = _start_run(tmp_path, 1024)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert latest is not None and latest < 8192, "the run ended before it could be killed"
@@ -170,18 +176,7 @@ def test_rl_zoo_trains_on_the_ids_with_the_shipped_hyperparams(tmp_path: Path) -
 
 @pytest.mark.parametrize("delay", [0.0, 0.2, 0.45])
 def test_sigint_at_any_moment_resumes_to_the_requested_timesteps(tmp_path: Path, delay: float) -> None:
-    cfg = tmp_path / "run.json"
-    cfg.write_text(json.dumps({"total_timesteps": 8192, "n_envs": 8, "n_steps": 64, "batch_size": 256,
-                               "n_epochs": 2, "horizon": 2.0, "checkpoint_every": 512, "eval_every": 4096,
-                               "eval_episodes": 2, "progress_bar": False, "out": str(tmp_path / "runs")}))
-    cmd = [sys.executable, "-m", "train.cli", "train", "--config", str(cfg)]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        runs = [p for p in (tmp_path / "runs").glob("*") if p.is_dir()] if (tmp_path / "runs").exists() else []
-        if runs and (runs[0] / "latest.json").exists():
-            break
-        time.sleep(0.02)
+    proc, _ = _start_run(tmp_path, 0)
     time.sleep(delay)  # somewhere inside a rollout or an update
     os.kill(proc.pid, signal.SIGINT)
     proc.wait(timeout=120)
