@@ -54,10 +54,9 @@ def _sign_flip(rng: np.random.Generator, n: int, k: int) -> np.ndarray:
 
 
 def _bang_bang(rng: np.random.Generator, n: int, k: int) -> np.ndarray:
-    hold = rng.integers(1, 200, size=(n // 10 + 2, k, 2))
-    values = rng.choice([-1.0, 1.0], size=hold.shape)
-    out = np.repeat(values, 10, axis=0)[:n] * np.ones((n, k, 2))
-    return out
+    # +-1 switching with probability 1/100 per step: holds of geometric length, 100 steps on average
+    switches = np.cumsum(rng.random((n, k, 2)) < 0.01, axis=0)
+    return rng.choice([-1.0, 1.0], size=(1, k, 2)) * np.where(switches % 2 == 0, 1.0, -1.0)
 
 
 GENERATORS: dict[str, Callable[[np.random.Generator, int, int], np.ndarray]] = {

@@ -210,7 +210,7 @@ def highway_id(args: TrainArgs) -> str | None:
     return args.scenario[0] if len(args.scenario) == 1 and args.scenario[0] in HIGHWAY_IDS else None
 
 
-def make_vec_env(args: TrainArgs, n: int) -> Any:
+def run_vec_env(args: TrainArgs, n: int) -> Any:
     """The SB3 VecEnv of a run: the batched adapter over the core, or for a highway-env id SB3's
     DummyVecEnv of its single envs."""
     hid = highway_id(args)
@@ -371,9 +371,9 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
 
     # --- seeding: everything random below draws from these ---------------------------------
     set_random_seed(args.seed)  # Python, numpy, torch
-    venv = make_vec_env(args, args.n_envs)
+    venv = run_vec_env(args, args.n_envs)
     venv.seed(args.seed)
-    eval_raw = make_vec_env(args, args.eval_episodes)
+    eval_raw = run_vec_env(args, args.eval_episodes)
     eval_raw.seed(EVAL_SEED)
     # ------------------------------------------------------------------------------------------
 

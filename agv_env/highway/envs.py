@@ -92,7 +92,7 @@ class RoadTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         self._obs_low = np.concatenate([low, np.array([0.0, -2 * v_max], dtype=np.float32)])
         self._obs_high = np.concatenate([high, np.array([GAP_RANGE, 2 * v_max], dtype=np.float32)])
         self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
-        self._closing_max = (float(self._obs_low[-1]), float(self._obs_high[-1]))
+        self._closing_range = (float(self._obs_low[-1]), float(self._obs_high[-1]))
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.obs_fields: tuple[str, ...] = (*L.OBS_FIELDS, *TRAFFIC_FIELDS)
         self._noise = cfg["obs_noise"]
@@ -103,7 +103,6 @@ class RoadTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         self._gap, self._closing = GAP_RANGE, 0.0
         self._k = 0
         self._viewer: Any = None
-        self._lane_rows = np.zeros(0, dtype=np.int64)
 
     def _road_config(self, cfg: Mapping[str, Any]) -> dict[str, Any]:
         """The highway-env config keys this scenario sets from its own keys."""
@@ -219,7 +218,7 @@ class RoadTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         obs = np.empty(L.N_OBS + 2, dtype=np.float32)
         obs[:L.N_OBS] = self._core.obs[0]  # inside its bounds already
         obs[L.N_OBS] = gap  # in [0, GAP_RANGE]
-        obs[L.N_OBS + 1] = min(max(closing, self._closing_max[0]), self._closing_max[1])
+        obs[L.N_OBS + 1] = min(max(closing, self._closing_range[0]), self._closing_range[1])
         if self._noise is not None:
             obs[:L.N_OBS] += self.np_random.normal(0.0, self._noise).astype(np.float32)
             np.clip(obs, self._obs_low, self._obs_high, out=obs)
@@ -233,13 +232,8 @@ class RoadTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         crashed = bool(ego.crashed) if ego is not None else False
         info["crashed"] = crashed
         reason = ""
-        if terminated:
-            if crashed:
-                reason = "collision"
-            elif all(math.isfinite(v) for v in core.S[0].tolist()):
-                reason = "corridor"
-            else:
-                reason = "non_finite"
+        if terminated:  # a crash, else the core's reason (its corridor or a non-finite state)
+            reason = "collision" if crashed else core.termination(0)
         info["termination"] = reason
         return info
 

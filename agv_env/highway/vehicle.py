@@ -24,6 +24,28 @@ from agv_env import layout as L
 OVERHANG = 1.0  # body length beyond each axle [m]: with the thesis's 2.68 m wheelbase, a 4.7 m car
 
 
+class _CoreScalar:
+    """A scalar of highway-env's vehicle interface that, once the vehicle is attached, is a column
+    of its row of the core's state (read-only then); before, a plain attribute."""
+
+    def __init__(self, column: int) -> None:
+        self.column = column
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name, self.attr = name, "_" + name
+
+    def __get__(self, obj: Any, owner: type | None = None) -> Any:
+        if obj is None:
+            return self
+        core = obj._core
+        return getattr(obj, self.attr) if core is None else float(core.S[obj._row, self.column])
+
+    def __set__(self, obj: Any, value: float) -> None:
+        if obj._core is not None:
+            raise AttributeError(f"the AGV's {self.name} is its batch core's state; reset the env to change it")
+        setattr(obj, self.attr, float(value))
+
+
 class AGVVehicle(Vehicle):
     """A highway-env vehicle driven by this project's dynamics and motors.
 
@@ -87,25 +109,8 @@ class AGVVehicle(Vehicle):
             raise AttributeError("the AGV's position is its batch core's state; reset the env to move it")
         self._position = np.array(value, dtype=np.float64)
 
-    @property  # type: ignore[override]
-    def heading(self) -> float:
-        return self._heading if self._core is None else float(self._core.S[self._row, L.S_PSI])
-
-    @heading.setter
-    def heading(self, value: float) -> None:
-        if self._core is not None:
-            raise AttributeError("the AGV's heading is its batch core's state; reset the env to change it")
-        self._heading = float(value)
-
-    @property  # type: ignore[override]
-    def speed(self) -> float:
-        return self._speed if self._core is None else float(self._core.S[self._row, L.S_VX])
-
-    @speed.setter
-    def speed(self, value: float) -> None:
-        if self._core is not None:
-            raise AttributeError("the AGV's speed is its batch core's state; act on it instead")
-        self._speed = float(value)
+    heading = _CoreScalar(L.S_PSI)  # [rad]
+    speed = _CoreScalar(L.S_VX)  # [m/s]: the body's longitudinal speed
 
     @property
     def velocity(self) -> np.ndarray:
