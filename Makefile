@@ -10,9 +10,9 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: bench perf reproduce test lint install clean
+.PHONY: bench perf reproduce test lint install aot clean
 
-$(STAMP): pyproject.toml Makefile
+$(STAMP): pyproject.toml setup.py Makefile
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	# torch first, pinned: the CPU build on this machine's disk (a range would fetch a CUDA build)
@@ -22,9 +22,13 @@ $(STAMP): pyproject.toml Makefile
 
 install: $(STAMP)
 
+# the ahead-of-time kernels (agv_env/_backend.py): built at install, rebuilt here after a kernel edit
+aot: $(STAMP)
+	$(BIN)/python -m agv_env._aot_build --if-stale
+
 HIGHWAY_IDS := agv_env/Highway-v0 agv_env/Racetrack-v0 agv_env/HighwayLaneKeeping-v0
 
-bench: $(STAMP)
+bench: $(STAMP) aot
 	$(BIN)/agv bench --out benchmarks/results/bench --force
 	$(BIN)/agv bench --scenarios $(HIGHWAY_IDS) --no-heatmap --out benchmarks/results/bench_highway --force
 	$(BIN)/agv reproduce --out benchmarks/results/reproduce --force --quiet
@@ -32,7 +36,7 @@ bench: $(STAMP)
 reproduce: $(STAMP)
 	$(BIN)/agv reproduce --out benchmarks/results/reproduce --force
 
-perf: $(STAMP)
+perf: $(STAMP) aot
 	$(BIN)/python benchmarks/bench_env.py
 	$(BIN)/python benchmarks/bench_tuning.py
 	$(BIN)/python benchmarks/controller_report.py
@@ -40,11 +44,12 @@ perf: $(STAMP)
 	$(BIN)/python benchmarks/bench_highway.py
 
 lint: $(STAMP)
-	$(BIN)/ruff check agv_env controllers train tests benchmarks
+	$(BIN)/ruff check agv_env controllers train tests benchmarks setup.py
 	$(BIN)/mypy
+	$(BIN)/mypy setup.py
 
-test: $(STAMP) lint
+test: $(STAMP) aot lint
 	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -q
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build *.egg-info agv_env/_aot.*.so

@@ -13,10 +13,13 @@ from __future__ import annotations
 import math
 import types
 
+import numpy as np
 from numba import njit, prange
 
 from agv_env import layout as L
+from agv_env import roads as R
 from agv_env.actuators import action_to_inputs, motor_step, resistance_force, steady_drive, zoh_stays_inside
+from agv_env.dynamics import TAU_KIN, V_KIN_HIGH, V_KIN_LOW
 from agv_env.layout import (
     C_DTCTRL,
     C_DTSIM,
@@ -120,9 +123,6 @@ from agv_env.layout import (
 )
 from agv_env.params import GRAVITY
 
-V_KIN_LOW = 0.5  # below this speed the bicycle is purely kinematic [m/s]
-V_KIN_HIGH = 1.5  # above this speed it is purely dynamic [m/s]
-TAU_KIN = 0.05  # relaxation of (vy, r) to their kinematic values at low speed [s]
 TWO_PI = 2.0 * math.pi
 INV_TWO_PI = 1.0 / TWO_PI
 
@@ -545,6 +545,114 @@ def _init_impl(state, params, bank, meta, cfg, rows, unit, noise, fixed, obs, ou
             out[i, j] = 0.0
         flags[i, 0] = False
         flags[i, 1] = False
+
+
+# ---------------------------------------------------------------------------------------------
+# Procedural roads (agv_env.roads): the table of one road from its uniform draws
+# ---------------------------------------------------------------------------------------------
+@_jit
+def curvature_limit(args, v):  # type: ignore[no-untyped-def]
+    """Largest |kappa| at speed v [1/m] (see the module doc)."""
+    kmax = args[R.A_KAPPA_MAX]
+    steer, wheelbase, kv = args[R.A_STEER], args[R.A_WHEELBASE], args[R.A_KV]
+    if args[R.A_CURVATURE_PROFILE] == 0.0:  # constant speed: also the lateral-acceleration limit
+        kmax = min(kmax, args[R.A_LAT_ACCEL] / (v * v))
+        return min(kmax, steer / (wheelbase + max(kv, 0.0) * v * v))
+    # curvature profile: in a bend the speed is at most sqrt(a_lat / kappa), so L kappa + Kv a_lat <= steer
+    return min(kmax, (steer - max(kv, 0.0) * args[R.A_LAT_ACCEL]) / wheelbase)
+
+
+@_jit
+def build_road(u, args, duration, out):  # type: ignore[no-untyped-def]
+    """Fill ``out`` ((K, N_REF), K = duration / R.DT_ROAD + 1) with a road drawn from the uniform
+    numbers ``u`` (N_DRAWS of them). Returns the road's speed cap [m/s]."""
+    v_cap = args[R.A_SPEED_LO] + u[0] * (args[R.A_SPEED_HI] - args[R.A_SPEED_LO])
+    kmax = curvature_limit(args, v_cap)
+    rate = args[R.A_KAPPA_RATE]
+    length = v_cap * duration * 1.05 + 50.0
+    n = math.ceil(length / R.DS_FINE) + 2
+    kap = np.empty(n)
+    # curvature profile: lead-in straight, then (hold, ramp) pairs
+    j = 0
+    lead = int(args[R.A_LEAD_IN] / R.DS_FINE)
+    k_now = 0.0
+    while j < n and j < lead:
+        kap[j] = 0.0
+        j += 1
+    seg = 0
+    while j < n:
+        if seg < R.MAX_SEGMENTS:
+            a = u[1 + 3 * seg]
+            b = u[2 + 3 * seg]
+            c = u[3 + 3 * seg]
+        else:
+            a, b, c = 1.0, 0.5, 0.5
+        seg += 1
+        target = 0.0 if a < args[R.A_P_STRAIGHT] else (2.0 * b - 1.0) * kmax
+        ramp = math.ceil(abs(target - k_now) / rate / R.DS_FINE)
+        for r in range(1, ramp + 1):
+            if j >= n:
+                break
+            kap[j] = k_now + (target - k_now) * r / ramp
+            j += 1
+        k_now = target
+        hold = int((args[R.A_SEG_LO] + c * (args[R.A_SEG_HI] - args[R.A_SEG_LO])) / R.DS_FINE)
+        for _ in range(hold):
+            if j >= n:
+                break
+            kap[j] = k_now
+            j += 1
+    # speed along the road
+    v = np.empty(n)
+    for j in range(n):
+        v[j] = v_cap
+        if args[R.A_CURVATURE_PROFILE] != 0.0 and kap[j] != 0.0:
+            v[j] = min(v_cap, math.sqrt(args[R.A_LAT_ACCEL] / abs(kap[j])))
+    if args[R.A_CURVATURE_PROFILE] != 0.0:
+        along = 2.0 * args[R.A_LONG_ACCEL] * R.DS_FINE
+        for j in range(1, n):  # accelerate at most a_long
+            v[j] = min(v[j], math.sqrt(v[j - 1] * v[j - 1] + along))
+        for j in range(n - 2, -1, -1):  # brake at most a_long
+            v[j] = min(v[j], math.sqrt(v[j + 1] * v[j + 1] + along))
+    # pose by integrating the curvature (midpoint heading), time by integrating 1/v
+    kk = out.shape[0]
+    x = 0.0
+    y = 0.0
+    psi = 0.0
+    t = 0.0
+    row = 0
+    for j in range(n - 1):
+        dpsi = 0.5 * (kap[j] + kap[j + 1]) * R.DS_FINE
+        pm = psi + 0.5 * dpsi
+        x1 = x + R.DS_FINE * math.cos(pm)
+        y1 = y + R.DS_FINE * math.sin(pm)
+        psi1 = psi + dpsi
+        t1 = t + 2.0 * R.DS_FINE / (v[j] + v[j + 1])
+        while row < kk and row * R.DT_ROAD <= t1:  # resample onto the time grid
+            w = (row * R.DT_ROAD - t) / (t1 - t)
+            o = out[row]
+            o[L.R_X] = x + w * (x1 - x)
+            o[L.R_Y] = y + w * (y1 - y)
+            o[L.R_PSI] = psi + w * (psi1 - psi)
+            o[L.R_KAPPA] = kap[j] + w * (kap[j + 1] - kap[j])
+            o[L.R_V] = v[j] + w * (v[j + 1] - v[j])
+            row += 1
+        x, y, psi, t = x1, y1, psi1, t1
+        if row >= kk:
+            break
+    while row < kk:  # never reached with the length above; keep the table finite regardless
+        out[row] = out[row - 1]
+        row += 1
+    # rates like np.gradient: central differences inside, one-sided at the ends
+    for r in range(kk):
+        out[r, L.R_PSID] = out[r, L.R_KAPPA] * out[r, L.R_V]
+    for r in range(kk):
+        lo = max(r - 1, 0)
+        hi = min(r + 1, kk - 1)
+        h = (hi - lo) * R.DT_ROAD
+        out[r, L.R_VD] = (out[hi, L.R_V] - out[lo, L.R_V]) / h
+        out[r, L.R_PSIDD] = (out[hi, L.R_PSID] - out[lo, L.R_PSID]) / h
+    return v_cap
 
 
 def _renamed(f, name):  # type: ignore[no-untyped-def]

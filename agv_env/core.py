@@ -17,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from agv_env import _kernels as K
+from agv_env import _backend
 from agv_env import layout as L
-from agv_env.dynamics import lateral_stiffness_bound, pack_params
+from agv_env.dynamics import V_KIN_HIGH, lateral_stiffness_bound, pack_params
 from agv_env.params import VehicleParams, resolve_params
 from agv_env.references import SCENARIOS, Reference, build_reference, resample_path, scenario_options
-from agv_env.roads import DT_ROAD, N_DRAWS, build_road, road_arguments, road_options
+from agv_env.roads import DT_ROAD, N_DRAWS, road_arguments, road_options
 
 ROAD = "random_road"
 #: every scenario name: the fixed ones of agv_env.references and the procedural roads
@@ -317,7 +317,7 @@ class TrackingCore:
         nsub = max(1, math.ceil(cfg["physics_frequency"] / cfg["control_frequency"] - 1e-9))
         # RK4 is stable for |lambda| dt < 2.78: keep |lambda| dt <= 2 at the fastest lateral mode
         # (the low-speed end of the dynamic model) over the params in use.
-        stiff = max(lateral_stiffness_bound(p, K.V_KIN_HIGH) for p in self._extreme_params())
+        stiff = max(lateral_stiffness_bound(p, V_KIN_HIGH) for p in self._extreme_params())
         nsub = max(nsub, math.ceil(stiff * dt_ctrl / 2.0))
         self.dt = dt_ctrl
         self.dt_sim = dt_ctrl / nsub
@@ -390,7 +390,7 @@ class TrackingCore:
         self.reward = self.out[:, L.OUT_REWARD]
         self.flags = np.zeros((n, 2), dtype=np.bool_)
         self._no_skip = np.zeros(n, dtype=np.bool_)
-        self._kernel = K.step_serial if n == 1 else K.step_parallel
+        self.kernels = _backend.kernels(parallel=n > 1)  # compiled ahead of time or by numba's JIT
         noise = cfg["initial_noise"]
         self._noise = np.array([noise[k] for k in INITIAL_NOISE_KEYS])  # the kernel's order: lateral, heading, speed
         self._no_options = np.full(3, np.nan)
@@ -400,10 +400,12 @@ class TrackingCore:
         state = dict(self.__dict__)
         for name in ("info", "rew", "reward"):  # views into out: pickling would copy them apart
             state.pop(name)
+        state.pop("kernels")  # chosen again where it is unpickled
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
+        self.kernels = _backend.kernels(parallel=self.num_envs > 1)
         self.info = self.out[:, :L.N_INFO]
         self.rew = self.out[:, L.OUT_REWARD0:L.OUT_REWARD]
         self.reward = self.out[:, L.OUT_REWARD]
@@ -494,7 +496,7 @@ class TrackingCore:
                     scen = int(np.searchsorted(self._cum_weights, pick, side="right"))
                     self.meta[row] = self._entry(min(scen, len(self.scenarios) - 1), row)
                 if self._road_args is not None and self._entries[int(self.meta[row, L.M_SCEN])] is None:  # a new road
-                    build_road(rng.random(N_DRAWS), self._road_args, self.duration, self.table(row))
+                    self.kernels.build_road(rng.random(N_DRAWS), self._road_args, self.duration, self.table(row))
                 if ranges:
                     draws: dict[str, Any] = {key: float(rng.uniform(lo, hi)) for key, (lo, hi) in ranges.items()}
                     p = dataclasses.replace(self.nominal[row], **draws)
@@ -503,7 +505,7 @@ class TrackingCore:
                 rng.random(out=unit[k])
             if ranges:
                 self.P[rows] = pack_params(new_params, self.dt_sim)
-        K.init_rows(self.S, self.P, self.bank, self.meta, self._c, rows, unit, self._noise, fixed, self.obs,
+        self.kernels.init(self.S, self.P, self.bank, self.meta, self._c, rows, unit, self._noise, fixed, self.obs,
                     self.out, self.flags)
 
     def termination(self, row: int) -> str:
@@ -526,7 +528,7 @@ class TrackingCore:
                 raise ValueError(f"action must have shape {(self.num_envs, 2) if self.num_envs > 1 else (2,)}, "
                                  f"got {np.shape(actions)}")
             a = a.reshape(self.num_envs, 2)
-        bad = self._kernel(self.S, self.P, self.bank, self.meta, self._c, a,
+        bad = self.kernels.step(self.S, self.P, self.bank, self.meta, self._c, a,
                            self._no_skip if skip is None else skip, self.obs, self.out, self.flags)
         if bad >= 0:
             raise ValueError(f"action {a[bad].tolist()} of env {bad} is not finite; actions must be "

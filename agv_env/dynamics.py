@@ -14,8 +14,17 @@ import numpy as np
 from agv_env import layout as L
 from agv_env.params import GRAVITY, MotorParams, VehicleParams
 
+# The body model's low-speed blend (DESIGN sec. 3.2): the kernel integrates it, the core sizes the
+# physics step on it.
+V_KIN_LOW = 0.5  # below this speed the bicycle is purely kinematic [m/s]
+V_KIN_HIGH = 1.5  # above this speed it is purely dynamic [m/s]
+TAU_KIN = 0.05  # relaxation of (vy, r) to their kinematic values at low speed [s]
+
 __all__ = [
     "GRAVITY",
+    "TAU_KIN",
+    "V_KIN_HIGH",
+    "V_KIN_LOW",
     "drive_inertia",
     "error_model",
     "expm",

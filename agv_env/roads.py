@@ -4,8 +4,8 @@ A road is a chain of straights, arcs and the clothoids between them: its curvatu
 linear in arc length, alternating holds (constant curvature, a straight when zero) and ramps
 (curvature changing at a bounded rate). All randomness is one ``np_random.random(N_DRAWS)`` call
 per reset, so the same seed gives the same road; the table is then built by a compiled kernel
-straight into the vehicle's slot of the core's reference bank (no per-reset Python work beyond
-that call).
+(:func:`agv_env._kernels.build_road`) straight into the vehicle's slot of the core's reference
+bank (no per-reset Python work beyond that call).
 
 Bounds, checked on every road: |kappa| <= the curvature limit and |dkappa/ds| <= the curvature
 rate. The curvature limit never exceeds what the vehicle can follow at the road's speed: a
@@ -23,12 +23,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 
-from agv_env import layout as L
 from agv_env.params import VehicleParams
 
-__all__ = ["DT_ROAD", "N_DRAWS", "RoadOptions", "build_road", "road_options"]
+__all__ = ["DT_ROAD", "N_DRAWS", "RoadOptions", "road_arguments", "road_options"]
 
 DT_ROAD = 0.05  # time step of the road tables [s] (coarser than the fixed scenarios' 0.01 s: one table per vehicle)
 DS_FINE = 0.5  # arc-length step of the construction [m]
@@ -107,7 +105,7 @@ N_ARGS = 14
 
 
 def road_arguments(o: RoadOptions, params: VehicleParams) -> np.ndarray:
-    """The numbers :func:`build_road` needs, packed for the kernel (columns ``A_*``)."""
+    """The numbers :func:`agv_env._kernels.build_road` needs, packed for the kernel (columns ``A_*``)."""
     a = np.zeros(N_ARGS)
     a[A_SPEED_LO], a[A_SPEED_HI] = o.speed
     a[A_CURVATURE_PROFILE] = 1.0 if o.speed_profile == "curvature" else 0.0
@@ -118,108 +116,3 @@ def road_arguments(o: RoadOptions, params: VehicleParams) -> np.ndarray:
     a[A_STEER] = 0.5 * params.max_steer_angle  # steady-state road-wheel angle kept for the driver
     a[A_WHEELBASE], a[A_KV] = params.wheelbase, params.understeer_gradient
     return a
-
-
-@njit(cache=True, nogil=True)
-def curvature_limit(args, v):  # type: ignore[no-untyped-def]
-    """Largest |kappa| at speed v [1/m] (see the module doc)."""
-    kmax = args[A_KAPPA_MAX]
-    steer, wheelbase, kv = args[A_STEER], args[A_WHEELBASE], args[A_KV]
-    if args[A_CURVATURE_PROFILE] == 0.0:  # constant speed: also the lateral-acceleration limit
-        kmax = min(kmax, args[A_LAT_ACCEL] / (v * v))
-        return min(kmax, steer / (wheelbase + max(kv, 0.0) * v * v))
-    # curvature profile: in a bend the speed is at most sqrt(a_lat / kappa), so L kappa + Kv a_lat <= steer
-    return min(kmax, (steer - max(kv, 0.0) * args[A_LAT_ACCEL]) / wheelbase)
-
-
-@njit(cache=True, nogil=True)
-def build_road(u, args, duration, out):  # type: ignore[no-untyped-def]
-    """Fill ``out`` ((K, N_REF), K = duration / DT_ROAD + 1) with a road drawn from the uniform
-    numbers ``u`` (N_DRAWS of them). Returns the road's speed cap [m/s]."""
-    v_cap = args[A_SPEED_LO] + u[0] * (args[A_SPEED_HI] - args[A_SPEED_LO])
-    kmax = curvature_limit(args, v_cap)
-    rate = args[A_KAPPA_RATE]
-    length = v_cap * duration * 1.05 + 50.0
-    n = math.ceil(length / DS_FINE) + 2
-    kap = np.empty(n)
-    # curvature profile: lead-in straight, then (hold, ramp) pairs
-    j = 0
-    lead = int(args[A_LEAD_IN] / DS_FINE)
-    k_now = 0.0
-    while j < n and j < lead:
-        kap[j] = 0.0
-        j += 1
-    seg = 0
-    while j < n:
-        if seg < MAX_SEGMENTS:
-            a = u[1 + 3 * seg]
-            b = u[2 + 3 * seg]
-            c = u[3 + 3 * seg]
-        else:
-            a, b, c = 1.0, 0.5, 0.5
-        seg += 1
-        target = 0.0 if a < args[A_P_STRAIGHT] else (2.0 * b - 1.0) * kmax
-        ramp = math.ceil(abs(target - k_now) / rate / DS_FINE)
-        for r in range(1, ramp + 1):
-            if j >= n:
-                break
-            kap[j] = k_now + (target - k_now) * r / ramp
-            j += 1
-        k_now = target
-        hold = int((args[A_SEG_LO] + c * (args[A_SEG_HI] - args[A_SEG_LO])) / DS_FINE)
-        for _ in range(hold):
-            if j >= n:
-                break
-            kap[j] = k_now
-            j += 1
-    # speed along the road
-    v = np.empty(n)
-    for j in range(n):
-        v[j] = v_cap
-        if args[A_CURVATURE_PROFILE] != 0.0 and kap[j] != 0.0:
-            v[j] = min(v_cap, math.sqrt(args[A_LAT_ACCEL] / abs(kap[j])))
-    if args[A_CURVATURE_PROFILE] != 0.0:
-        along = 2.0 * args[A_LONG_ACCEL] * DS_FINE
-        for j in range(1, n):  # accelerate at most a_long
-            v[j] = min(v[j], math.sqrt(v[j - 1] * v[j - 1] + along))
-        for j in range(n - 2, -1, -1):  # brake at most a_long
-            v[j] = min(v[j], math.sqrt(v[j + 1] * v[j + 1] + along))
-    # pose by integrating the curvature (midpoint heading), time by integrating 1/v
-    kk = out.shape[0]
-    x = 0.0
-    y = 0.0
-    psi = 0.0
-    t = 0.0
-    row = 0
-    for j in range(n - 1):
-        dpsi = 0.5 * (kap[j] + kap[j + 1]) * DS_FINE
-        pm = psi + 0.5 * dpsi
-        x1 = x + DS_FINE * math.cos(pm)
-        y1 = y + DS_FINE * math.sin(pm)
-        psi1 = psi + dpsi
-        t1 = t + 2.0 * DS_FINE / (v[j] + v[j + 1])
-        while row < kk and row * DT_ROAD <= t1:  # resample onto the time grid
-            w = (row * DT_ROAD - t) / (t1 - t)
-            o = out[row]
-            o[L.R_X] = x + w * (x1 - x)
-            o[L.R_Y] = y + w * (y1 - y)
-            o[L.R_PSI] = psi + w * (psi1 - psi)
-            o[L.R_KAPPA] = kap[j] + w * (kap[j + 1] - kap[j])
-            o[L.R_V] = v[j] + w * (v[j + 1] - v[j])
-            row += 1
-        x, y, psi, t = x1, y1, psi1, t1
-        if row >= kk:
-            break
-    while row < kk:  # never reached with the length above; keep the table finite regardless
-        out[row] = out[row - 1]
-        row += 1
-    # rates like np.gradient: central differences inside, one-sided at the ends
-    for r in range(kk):
-        out[r, L.R_PSID] = out[r, L.R_KAPPA] * out[r, L.R_V]
-    for r in range(kk):
-        lo = max(r - 1, 0)
-        hi = min(r + 1, kk - 1)
-        h = (hi - lo) * DT_ROAD
-        out[r, L.R_VD] = (out[hi, L.R_V] - out[lo, L.R_V]) / h
-        out[r, L.R_PSIDD] = (out[hi, L.R_PSID] - out[lo, L.R_PSID]) / h
-    return v_cap

@@ -134,20 +134,17 @@ def lane_keeping() -> gym.Env:
 
 
 _COLD_START = """
-import sys, time
+import json, sys, time
 t0 = time.perf_counter()
 import gymnasium as gym
-if sys.argv[1] == "numba-floor":  # gymnasium, numba and one trivial cached function: no env at all
-    sys.path.insert(0, sys.argv[2])
-    import numba_floor
-    numba_floor.one(1.0)
-else:
-    if sys.argv[1].startswith("agv_env/"):
-        import agv_env
-    env = gym.make(sys.argv[1])
-    env.reset(seed=0)
-    env.step(env.action_space.sample())
-print(time.perf_counter() - t0)
+if sys.argv[1].startswith("agv_env/"):
+    import agv_env
+env = gym.make(sys.argv[1])
+env.reset(seed=0)
+env.step(env.action_space.sample())
+elapsed = time.perf_counter() - t0
+core = getattr(env.unwrapped, "_core", None)
+print(json.dumps({"s": elapsed, "kernels": core.kernels.origin if core else None, "numba": "numba" in sys.modules}))
 """
 
 _MEMORY = """
@@ -177,35 +174,23 @@ print(json.dumps({"rss_before_mb": before, "rss_after_mb": rss_mb(), "tracemallo
 """
 
 
-_FLOOR_MODULE = """from numba import njit
-
-
-@njit(cache=True)
-def one(x):
-    return x + 1.0
-"""
-
-
-def cold_start(repeats: int, env_id: str = ENV_ID) -> dict[str, float]:
-    """Seconds from ``import`` to the first step in a fresh interpreter (JIT caches warm: one
-    discarded run first), and the whole process wall time. ``env_id="numba-floor"``: what numba
-    alone costs, a trivial cached function in a module of its own."""
+def cold_start(repeats: int, env_id: str = ENV_ID, kernels: str = "auto") -> dict[str, Any]:
+    """Seconds from ``import`` to the first step in a fresh interpreter (caches warm: one
+    discarded run first), the whole process wall time, which kernels ran (``AGV_ENV_KERNELS`` set
+    to ``kernels``: ``auto`` takes the ahead-of-time ones, ``jit`` numba's) and whether numba was
+    imported."""
     run = [sys.executable, "-c", _COLD_START, env_id]
-    if env_id == "numba-floor":
-        import tempfile
-
-        folder = Path(tempfile.gettempdir()) / "agv_env_numba_floor"
-        folder.mkdir(exist_ok=True)
-        (folder / "numba_floor.py").write_text(_FLOOR_MODULE)
-        run.append(str(folder))
-    subprocess.run(run, check=True, capture_output=True)
-    inside, wall = [], []
+    env = dict(os.environ, AGV_ENV_KERNELS=kernels)
+    subprocess.run(run, check=True, capture_output=True, env=env)
+    inside, wall, last = [], [], {}
     for _ in range(max(3, repeats)):
         t0 = time.perf_counter()
-        res = subprocess.run(run, check=True, capture_output=True, text=True)
+        res = subprocess.run(run, check=True, capture_output=True, text=True, env=env)
         wall.append(time.perf_counter() - t0)
-        inside.append(float(res.stdout.strip().splitlines()[-1]))
-    return {"import_make_step_s": statistics.median(inside), "process_wall_s": statistics.median(wall)}
+        last = json.loads(res.stdout.strip().splitlines()[-1])
+        inside.append(last["s"])
+    return {"import_make_step_s": statistics.median(inside), "process_wall_s": statistics.median(wall),
+            "kernels": last["kernels"], "numba_imported": last["numba"]}
 
 
 def memory(num_envs: int, env_id: str = ENV_ID) -> dict[str, float]:
@@ -294,7 +279,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                         min(reps, 3))
     cold = cold_start(reps)
     cold_pendulum = cold_start(reps, "Pendulum-v1")
-    cold_floor = cold_start(reps, "numba-floor")
+    cold_jit = cold_start(reps, kernels="jit")
     mem = memory(4096)
     mem_road = memory(4096, ROAD_ID)
     resets = {env_id: reset_cost(env_id, 200 if args.quick else 2000) for env_id in (ENV_ID, ROAD_ID)}
@@ -315,14 +300,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         {"figure": "4096-vector RandomRoad-v0 env-steps/s (autoreset, a new road per reset)", "value": roads["road"],
          "anchor": "4096-vector SineHeading-v0", "anchor_value": roads["sine"], "ratio": roads["road"] / roads["sine"],
          "target": ">= 0.5x", "met": roads["road"] / roads["sine"] >= 0.5},
-        {"figure": "import + make + reset + step, fresh process [s]", "value": cold["import_make_step_s"],
-         "anchor": "Pendulum-v1, same sequence", "anchor_value": cold_pendulum["import_make_step_s"],
+        {"figure": f"import + make + reset + step, fresh process [s] ({cold['kernels']} kernels"
+                   f"{', numba imported' if cold['numba_imported'] else ', no numba import'})",
+         "value": cold["import_make_step_s"], "anchor": "Pendulum-v1, same sequence",
+         "anchor_value": cold_pendulum["import_make_step_s"],
          "ratio": cold["import_make_step_s"] / cold_pendulum["import_make_step_s"], "target": "<= 3x",
          "met": cold["import_make_step_s"] <= 3 * cold_pendulum["import_make_step_s"]},
-        {"figure": "the floor: import gymnasium + numba + one trivial cached njit call, fresh process [s]",
-         "value": cold_floor["import_make_step_s"], "anchor": "Pendulum-v1, same sequence",
+        {"figure": "the same with AGV_ENV_KERNELS=jit (numba import + JIT cache load) [s]",
+         "value": cold_jit["import_make_step_s"], "anchor": "Pendulum-v1, same sequence",
          "anchor_value": cold_pendulum["import_make_step_s"],
-         "ratio": cold_floor["import_make_step_s"] / cold_pendulum["import_make_step_s"], "target": "-",
+         "ratio": cold_jit["import_make_step_s"] / cold_pendulum["import_make_step_s"], "target": "-",
          "met": True},
         {"figure": "single-env reset [steps], SineHeading-v0", "value": resets[ENV_ID]["ratio"], "anchor": "-",
          "anchor_value": None, "ratio": None, "target": "<= 2 steps", "met": resets[ENV_ID]["ratio"] <= 2},
@@ -337,7 +324,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ]
     result = {"machine": machine(), "args": {k: getattr(args, k) for k in Args.__dataclass_fields__},
               "figures": figures, "cold_start": cold, "cold_start_pendulum": cold_pendulum,
-              "cold_start_numba_floor": cold_floor, "memory": mem,
+              "cold_start_jit": cold_jit, "memory": mem,
               "memory_random_road": mem_road, "reset_cost": resets, "scaling": scaling}
     print(render_table(result))
     write_json_atomic(out / "bench_env.json", result)

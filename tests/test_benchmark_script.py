@@ -22,6 +22,8 @@ def test_bench_env_quick_writes_json_and_png(tmp_path: Path) -> None:
     assert len(names) == 11 and all(f["value"] > 0 for f in data["figures"])
     assert any("RandomRoad-v0" in n for n in names) and any("reset [steps]" in n for n in names)
     assert [r["num_envs"] for r in data["scaling"]] == [1, 16]
+    assert data["cold_start_jit"]["kernels"] == "jit" and data["cold_start_jit"]["numba_imported"]
+    assert data["cold_start"]["kernels"] in ("aot", "jit")
     assert (tmp_path / "scaling.png").stat().st_size > 1000
     assert not [f for f in tmp_path.iterdir() if f.name.startswith(".")]  # no temporaries left
 

@@ -8,10 +8,11 @@ import pytest
 
 import agv_env
 from agv_env import layout as L
+from agv_env._kernels import curvature_limit
 from agv_env.envs import TrackingVectorEnv
 from agv_env.evaluation import rollout
 from agv_env.params import VehicleParams
-from agv_env.roads import RoadOptions, curvature_limit, road_arguments
+from agv_env.roads import RoadOptions, road_arguments
 from agv_env.sb3 import TrackingVecEnv
 from controllers import STSMC
 

@@ -1,0 +1,109 @@
+"""Which compiled kernels the core runs, and where they come from.
+
+The kernels of :mod:`agv_env._kernels` are compiled from one source in two ways:
+
+- **ahead of time** (``aot``): at install, ``setup.py`` compiles the serial kernels (a step, the
+  initial state, a road) with numba's ``pycc`` into the extension module ``agv_env._aot``. It
+  loads like any C extension, without numba: a fresh process that makes a single env and steps
+  it never imports numba nor loads a JIT cache (see ``benchmarks/bench_env.py``, cold start).
+- **just in time** (``jit``): numba's ``njit``, cached on disk. The vector envs always run this
+  way (the parallel kernel: ``pycc`` compiles no ``prange``), and so does everything when no
+  usable ahead-of-time module is there.
+
+A single env (one vehicle) takes the ahead-of-time module when it was built from the very kernel
+sources beside it: the module carries a stamp of those files' bytes and is ignored when they
+changed since (an edit in a development checkout: ``make aot`` rebuilds it). Both ways run the
+same LLVM code on IEEE doubles without fast-math, so they agree bit for bit (tested).
+
+``AGV_ENV_KERNELS`` (environment variable) overrides the choice: ``auto`` (default), ``jit``
+(never the ahead-of-time module) or ``aot`` (raise when it cannot be used). With
+``NUMBA_DISABLE_JIT=1``, ``auto`` runs the plain-Python kernels, as numba does.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NamedTuple
+
+ENV_VAR = "AGV_ENV_KERNELS"
+CHOICES = ("auto", "aot", "jit")
+AOT_MODULE = "_aot"  # agv_env._aot: the extension setup.py builds
+# Every file the compiled kernels are built from (the modules agv_env._kernels imports, itself
+# included; a test checks the list is complete). Their bytes make the stamp.
+KERNEL_SOURCES = ("_kernels.py", "actuators.py", "dynamics.py", "layout.py", "params.py", "roads.py")
+
+__all__ = ["AOT_MODULE", "CHOICES", "ENV_VAR", "KERNEL_SOURCES", "Kernels", "aot_status", "kernels", "source_stamp"]
+
+
+class Kernels(NamedTuple):
+    """The three entry points of :mod:`agv_env._kernels` and how they were compiled."""
+
+    step: Callable[..., int]  #: _kernels.step_serial / step_parallel
+    init: Callable[..., None]  #: _kernels.init_rows
+    build_road: Callable[..., float]  #: _kernels.build_road
+    origin: str  #: "aot" or "jit"
+
+
+def source_stamp(folder: Path | None = None) -> int:
+    """A 60-bit digest of the kernel sources' bytes (``KERNEL_SOURCES`` in ``folder``, by default
+    this package's): what the ahead-of-time module is checked against."""
+    folder = Path(__file__).parent if folder is None else folder
+    h = hashlib.sha256()
+    for name in KERNEL_SOURCES:
+        h.update(name.encode())
+        h.update((folder / name).read_bytes())
+    return int(h.hexdigest()[:15], 16)
+
+
+def _choice() -> str:
+    choice = os.environ.get(ENV_VAR, "auto").strip().lower() or "auto"
+    if choice not in CHOICES:
+        raise ValueError(f"{ENV_VAR}={os.environ[ENV_VAR]!r} is not valid; choose one of {', '.join(CHOICES)}")
+    return choice
+
+
+@functools.lru_cache(maxsize=1)
+def _aot() -> tuple[Any, str]:
+    """(the ahead-of-time module or None, why)."""
+    try:
+        module = importlib.import_module(f"agv_env.{AOT_MODULE}")
+    except ImportError as e:
+        return None, (f"not built ({e}); it is compiled at install when numba's pycc and a C compiler "
+                      "are there (make aot rebuilds it)")
+    if module.stamp() != source_stamp():
+        return None, "stale: the kernel sources changed after it was built (make aot rebuilds it)"
+    return module, "built from these kernel sources"
+
+
+def aot_status() -> tuple[bool, str]:
+    """Whether a single env runs the ahead-of-time kernels, and why (or why not)."""
+    choice = _choice()
+    if choice == "jit":
+        return False, f"{ENV_VAR}=jit"
+    if choice == "auto" and os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
+        return False, "NUMBA_DISABLE_JIT is set: the plain-Python kernels run"
+    module, why = _aot()
+    return module is not None, why
+
+
+def kernels(parallel: bool) -> Kernels:
+    """The kernels for a core of one vehicle (``parallel=False``) or of many.
+
+    :raises RuntimeError: ``AGV_ENV_KERNELS=aot`` and the ahead-of-time module is not usable
+    """
+    if not parallel:
+        use, why = aot_status()
+        if use:
+            m = _aot()[0]
+            return Kernels(m.step, m.init, m.build_road, "aot")
+        if _choice() == "aot":
+            raise RuntimeError(f"{ENV_VAR}=aot, but the ahead-of-time kernels cannot be used: {why}")
+    from agv_env import _kernels as K  # imports numba
+
+    return Kernels(K.step_parallel if parallel else K.step_serial, K.init_rows, K.build_road, "jit")
+

@@ -1,0 +1,221 @@
+"""The ahead-of-time kernels (agv_env._backend): built, current, bit for bit the JIT kernels, and
+a start-up without numba; every way they can be missing falls back to the JIT."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import agv_env  # noqa: F401
+from agv_env import _backend
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = Path(_backend.__file__).parent
+USABLE, WHY = _backend.aot_status()
+needs_aot = pytest.mark.skipif(not USABLE, reason=f"ahead-of-time kernels not in use: {WHY}")
+
+
+@pytest.fixture
+def fresh_cache():  # type: ignore[no-untyped-def]
+    _backend._aot.cache_clear()
+    yield
+    _backend._aot.cache_clear()
+
+
+def test_aot_module_is_built_and_current() -> None:
+    """CI sets AGV_ENV_REQUIRE_AOT=1: there the install must have built the module."""
+    if not USABLE:
+        if os.environ.get("AGV_ENV_REQUIRE_AOT") == "1":
+            pytest.fail(f"AGV_ENV_REQUIRE_AOT=1 but the ahead-of-time kernels are not used: {WHY}")
+        pytest.skip(WHY)
+    env = gym.make("agv_env/SineHeading-v0")
+    assert env.unwrapped._core.kernels.origin == "aot"
+    vec = gym.make_vec("agv_env/SineHeading-v0", num_envs=4)
+    assert vec.unwrapped._core.kernels.origin == "jit"  # the parallel kernel
+
+
+def _vector_core(mode: str, n: int = 24):  # type: ignore[no-untyped-def]
+    mix = ["random_road", "double_lane_change", "circle", "figure_eight", "constant_heading"]
+    envs = gym.make_vec("agv_env/SineHeading-v0", num_envs=n, action_mode=mode, scenario=mix, randomize=True)
+    envs.reset(seed=3)
+    return envs.unwrapped._core
+
+
+@needs_aot
+@pytest.mark.parametrize("mode", ["voltage", "setpoint", "ideal"])
+def test_aot_and_jit_kernels_agree_bit_for_bit(mode: str) -> None:
+    """Step, initial state and road builder, on 24 vehicles over a scenario mix, random
+    vehicles and actions to the limits (saturated +-1 included), for 400 steps."""
+    from agv_env import _aot
+    from agv_env import _kernels as K
+
+    core = _vector_core(mode)
+    rng = np.random.default_rng(0)
+    arrays = ("S", "obs", "out", "flags")
+    twins = {name: getattr(core, name).copy() for name in arrays}
+    for t in range(400):
+        a = np.clip(rng.normal(0, 0.8, (core.num_envs, 2)) * (1 + (t % 50 < 10)), -1.5, 1.5)
+        skip = rng.random(core.num_envs) < 0.1
+        r_aot = _aot.step(core.S, core.P, core.bank, core.meta, core._c, a, skip, core.obs, core.out, core.flags)
+        r_jit = K.step_serial(twins["S"], core.P, core.bank, core.meta, core._c, a, skip, twins["obs"],
+                              twins["out"], twins["flags"])
+        assert r_aot == r_jit == -1
+        for name in arrays:
+            np.testing.assert_array_equal(getattr(core, name), twins[name], err_msg=f"{name} at step {t}")
+        if t % 100 == 99:  # restart every vehicle with the same draws on both sides
+            rows = np.arange(core.num_envs)
+            unit = rng.random((core.num_envs, 3))
+            fixed = np.full(3, np.nan)
+            _aot.init(core.S, core.P, core.bank, core.meta, core._c, rows, unit, core._noise, fixed, core.obs,
+                      core.out, core.flags)
+            K.init_rows(twins["S"], core.P, core.bank, core.meta, core._c, rows, unit, core._noise, fixed,
+                        twins["obs"], twins["out"], twins["flags"])
+    assert np.abs(core.S).max() > 1.0
+    bad = np.array([[0.0, 0.0]] * (core.num_envs - 1) + [[np.nan, 0.0]])
+    assert _aot.step(core.S, core.P, core.bank, core.meta, core._c, bad, core._no_skip, core.obs, core.out,
+                     core.flags) == core.num_envs - 1
+
+
+@needs_aot
+def test_aot_road_builder_equals_jit() -> None:
+    from agv_env import _aot
+    from agv_env import _kernels as K
+
+    core = _vector_core("voltage", n=2)
+    rng = np.random.default_rng(1)
+    rows = core.road_rows
+    for _ in range(50):
+        u = rng.random(K.R.N_DRAWS)
+        a, b = np.zeros((rows, core.bank.shape[1])), np.zeros((rows, core.bank.shape[1]))
+        assert _aot.build_road(u, core._road_args, core.duration, a) == K.build_road(u, core._road_args,
+                                                                                      core.duration, b)
+        np.testing.assert_array_equal(a, b)
+
+
+@needs_aot
+@pytest.mark.parametrize("env_id", ["agv_env/SineHeading-v0", "agv_env/RandomRoad-v0"])
+def test_single_env_same_episodes_with_either_kernels(env_id: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    actions = np.random.default_rng(5).uniform(-1, 1, (600, 2))
+    runs = {}
+    for choice in ("aot", "jit"):
+        monkeypatch.setenv(_backend.ENV_VAR, choice)
+        env = gym.make(env_id, horizon=3.0)
+        assert env.unwrapped._core.kernels.origin == choice
+        obs, _ = env.reset(seed=11)
+        trace = [obs]
+        for a in actions:
+            obs, r, term, trunc, info = env.step(a)
+            trace.append(np.append(obs, [r, term, trunc, info["lateral_error"]]))
+            if term or trunc:
+                obs, _ = env.reset()
+                trace.append(obs)
+        runs[choice] = np.concatenate(trace)
+    np.testing.assert_array_equal(runs["aot"], runs["jit"])
+
+
+@needs_aot
+def test_fresh_process_single_env_never_imports_numba() -> None:
+    code = textwrap.dedent("""
+        import sys
+        import gymnasium as gym
+        import agv_env
+        for env_id in ("agv_env/SineHeading-v0", "agv_env/RandomRoad-v0"):
+            env = gym.make(env_id)
+            env.reset(seed=0)
+            for _ in range(3):
+                env.step(env.action_space.sample())
+        assert "numba" not in sys.modules, "numba was imported"
+        vec = gym.make_vec("agv_env/SineHeading-v0", num_envs=2)  # the parallel JIT kernel
+        vec.reset(seed=0)
+        vec.step(vec.action_space.sample())
+        assert "numba" in sys.modules
+        print("ok")
+    """)
+    env = {k: v for k, v in os.environ.items() if k != _backend.ENV_VAR}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+def test_stale_module_falls_back_to_jit(monkeypatch: pytest.MonkeyPatch, fresh_cache: None) -> None:
+    monkeypatch.delenv(_backend.ENV_VAR, raising=False)
+    monkeypatch.setattr(_backend, "source_stamp", lambda folder=None: -1)  # no module has this stamp
+    use, why = _backend.aot_status()
+    assert not use and ("stale" in why or "not built" in why)
+    assert _backend.kernels(parallel=False).origin == "jit"
+    assert gym.make("agv_env/SineHeading-v0").unwrapped._core.kernels.origin == "jit"
+    monkeypatch.setenv(_backend.ENV_VAR, "aot")
+    with pytest.raises(RuntimeError, match="AGV_ENV_KERNELS=aot"):
+        gym.make("agv_env/SineHeading-v0")
+
+
+def test_missing_module_falls_back_to_jit(monkeypatch: pytest.MonkeyPatch, fresh_cache: None) -> None:
+    monkeypatch.delenv(_backend.ENV_VAR, raising=False)
+    monkeypatch.setattr(_backend, "AOT_MODULE", "_aot_not_there")
+    use, why = _backend.aot_status()
+    assert not use and "not built" in why and "make aot" in why
+    env = gym.make("agv_env/SineHeading-v0")
+    assert env.unwrapped._core.kernels.origin == "jit"
+    env.reset(seed=0)
+    assert np.isfinite(env.step(np.array([1.0, 1.0]))[0]).all()
+
+
+def test_numba_disable_jit_runs_the_plain_python_kernels(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(_backend.ENV_VAR, raising=False)
+    monkeypatch.setenv("NUMBA_DISABLE_JIT", "1")
+    use, why = _backend.aot_status()
+    assert not use and "NUMBA_DISABLE_JIT" in why
+    monkeypatch.setenv(_backend.ENV_VAR, "jit")
+    assert _backend.aot_status() == (False, "AGV_ENV_KERNELS=jit")
+
+
+def test_bad_choice_names_the_valid_ones(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(_backend.ENV_VAR, "fast")
+    with pytest.raises(ValueError, match="'fast' is not valid; choose one of auto, aot, jit"):
+        gym.make("agv_env/SineHeading-v0")
+
+
+def test_kernel_sources_list_is_complete() -> None:
+    """The stamp covers every module the kernels are compiled from: import agv_env._kernels under
+    a bare package (as setup.py does) and list what came with it."""
+    code = textwrap.dedent(f"""
+        import sys, types
+        package = types.ModuleType("agv_env")
+        package.__path__ = [{str(PACKAGE)!r}]
+        sys.modules["agv_env"] = package
+        import agv_env._kernels
+        print(" ".join(sorted(m.__file__.rsplit("/", 1)[1] for n, m in sys.modules.items()
+                              if n.startswith("agv_env."))))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
+    assert out.stdout.split() == sorted(_backend.KERNEL_SOURCES)
+
+
+def test_stamp_changes_with_any_kernel_source(tmp_path: Path) -> None:
+    for name in _backend.KERNEL_SOURCES:
+        shutil.copy(PACKAGE / name, tmp_path / name)
+    base = _backend.source_stamp(tmp_path)
+    assert base == _backend.source_stamp() and 0 <= base < 2**60
+    for name in _backend.KERNEL_SOURCES:
+        original = (tmp_path / name).read_bytes()
+        (tmp_path / name).write_bytes(original + b"\n")
+        assert _backend.source_stamp(tmp_path) != base, name
+        (tmp_path / name).write_bytes(original)
+
+
+def test_install_without_a_compiler_goes_on_jit_only(tmp_path: Path) -> None:
+    """setup.py's build with a C compiler that fails: a warning, exit 0, and no module."""
+    env = dict(os.environ, CC="/bin/false")
+    out = subprocess.run([sys.executable, "setup.py", "-q", "build_ext", "--build-lib", str(tmp_path / "lib"),
+                          "--build-temp", str(tmp_path / "tmp")], cwd=ROOT, capture_output=True, text=True,
+                         env=env, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert "the ahead-of-time kernels were not built" in out.stderr + out.stdout
+    assert not list(tmp_path.rglob("*.so"))
