@@ -508,12 +508,21 @@ class TrackingCore:
         self.kernels.init(self.S, self.P, self.bank, self.meta, self._c, rows, unit, self._noise, fixed, self.obs,
                     self.out, self.flags)
 
+    def terminations(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """Why each vehicle of ``rows`` (default: all) terminated at the last step, as an object
+        array: ``"non_finite"`` (its state is not finite), ``"corridor"`` (beyond its corridor), or
+        ``""`` (it did not). Vectorized: no Python loop over vehicles."""
+        rows = np.arange(self.num_envs) if rows is None else np.asarray(rows, dtype=np.int64)
+        out = np.full(len(rows), "", dtype=object)
+        term = self.flags[rows, 0]
+        if term.any():
+            hit = rows[term]
+            out[term] = np.where(np.isfinite(self.S[hit]).all(axis=1), "corridor", "non_finite")
+        return out
+
     def termination(self, row: int) -> str:
-        """Why vehicle ``row``'s episode terminated at the last step: ``"non_finite"`` (its state
-        is not finite), ``"corridor"`` (beyond its corridor), or ``""`` (it did not)."""
-        if not self.flags[row, 0]:
-            return ""
-        return "corridor" if np.isfinite(self.S[row]).all() else "non_finite"
+        """:meth:`terminations` of one vehicle."""
+        return str(self.terminations(np.array([row]))[0])
 
     # -- step -----------------------------------------------------------------------------------
     def step(self, actions: np.ndarray, skip: np.ndarray | None = None) -> None:

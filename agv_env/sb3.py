@@ -75,10 +75,11 @@ class TrackingVecEnv(VecEnv):
         infos = self._info_dicts() if self.full_info else [{} for _ in range(self.num_envs)]
         if dones.any():
             rows = np.flatnonzero(dones)
-            for i in rows:
+            reasons = core.terminations(rows)
+            for i, reason in zip(rows, reasons):
                 infos[i]["terminal_observation"] = core.obs[i].copy()
                 infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-                infos[i]["termination"] = core.termination(int(i))
+                infos[i]["termination"] = reason
             core.reset_rows(rows, [self._rngs[i] for i in rows])
         return core.obs.copy(), rewards, dones, infos
 

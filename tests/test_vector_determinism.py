@@ -219,3 +219,39 @@ def test_params_per_sub_env_match_single_envs_of_each_vehicle() -> None:
     with pytest.raises(ValueError, match="unknown params preset 'moon'; valid presets: thesis"):
         gym.make_vec("agv_env/Circle-v0", num_envs=2, vectorization_mode="vector_entry_point",
                      params=["thesis", "moon"])
+
+
+def test_termination_reasons_in_vector_env_and_sb3_adapter() -> None:
+    """info["termination"] per sub-env: "corridor" for those that left it, "non_finite" for a
+    state made NaN, masked by "_termination"; the SB3 adapter reports the same per env."""
+    from agv_env import layout as L
+    from agv_env.sb3 import TrackingVecEnv
+
+    n = 8
+    actions = np.tile([[1.0, 1.0]], (n, 1))
+    actions[::2] = 0.0  # odd sub-envs steer full left and leave the corridor; even ones stay
+    envs = gym.make_vec("agv_env/SineHeading-v0", num_envs=n, max_lateral_error=0.5)
+    sb3 = TrackingVecEnv(num_envs=n, max_lateral_error=0.5)
+    envs.reset(seed=0)
+    sb3.seed(0)
+    sb3.reset()
+    for t in range(400):
+        if t == 5:
+            envs.unwrapped._core.S[2, L.S_VX] = np.nan
+            sb3._core.S[2, L.S_VX] = np.nan
+        _, _, terminated, _, infos = envs.step(actions)
+        sb3.step_async(actions)
+        _, _, dones, sb3_infos = sb3.step_wait()
+        if t == 5:
+            assert list(np.flatnonzero(terminated)) == [2] and list(np.flatnonzero(dones)) == [2]
+            assert infos["termination"][2] == "non_finite" and infos["_termination"][2]
+            assert sb3_infos[2]["termination"] == "non_finite"
+            continue
+        if terminated.any():
+            for i in np.flatnonzero(terminated):
+                assert infos["termination"][i] == "corridor"
+                assert sb3_infos[i]["termination"] == "corridor"
+            assert not terminated[::2].any()
+            assert (infos["termination"][~terminated] == "").all() and (infos["_termination"] == terminated).all()
+            return
+    pytest.fail("no sub-env left its corridor")

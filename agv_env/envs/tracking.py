@@ -316,7 +316,7 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
             self._record()
         infos = self._infos()
         if terminated.any():  # why, for the sub-envs that terminated (masked like any key)
-            infos["termination"] = np.array([core.termination(i) for i in range(self.num_envs)], dtype=object)
+            infos["termination"] = core.terminations()
             infos["_termination"] = terminated
         return self._observations(), rewards, terminated, truncated, infos
 
