@@ -522,7 +522,7 @@ class TrackingCore:
 
     def termination(self, row: int) -> str:
         """:meth:`terminations` of one vehicle."""
-        return str(self.terminations(np.array([row]))[0])
+        return str(self.terminations(np.array([row]))[0]) if self.flags[row, 0] else ""
 
     # -- step -----------------------------------------------------------------------------------
     def step(self, actions: np.ndarray, skip: np.ndarray | None = None) -> None:

@@ -203,7 +203,8 @@ def memory(num_envs: int, env_id: str = ENV_ID) -> dict[str, float]:
 
 def reset_cost(env_id: str, n: int) -> dict[str, float]:
     """Single-env reset time over step time (pre-sampled actions, gym.make wrappers included);
-    each the best of 5 runs of ``n`` calls."""
+    each the best of 5 runs of ``n`` calls. Steps are timed only inside episodes (an episode that
+    ends is reset outside the clock), so no step runs on a finished episode."""
     env = gym.make(env_id)
     env.reset(seed=0)
     env.action_space.seed(0)
@@ -211,10 +212,17 @@ def reset_cost(env_id: str, n: int) -> dict[str, float]:
     steps, resets = [], []
     for _ in range(5):
         env.reset(seed=0)
-        t0 = time.perf_counter()
-        for a in actions:
-            env.step(a)
-        steps.append((time.perf_counter() - t0) / n)
+        elapsed, k = 0.0, 0
+        while k < n:
+            t0 = time.perf_counter()
+            while k < n:
+                _, _, terminated, truncated, _ = env.step(actions[k])
+                k += 1
+                if terminated or truncated:
+                    break
+            elapsed += time.perf_counter() - t0
+            env.reset()
+        steps.append(elapsed / n)
         t0 = time.perf_counter()
         for _ in range(n):
             env.reset()
