@@ -1,9 +1,12 @@
-"""Compiled batched kernels: physics substeps, reference projection, observation and reward.
+"""Compiled batched kernels: physics substeps, reference projection, observation and reward,
+and the procedural road builder.
 
-Every function here is written once as plain Python on scalars and arrays and compiled by numba
-twice: serial (``step_serial``, the single env) and with ``prange`` over vehicles
-(``step_parallel``, the vector envs). With ``NUMBA_DISABLE_JIT=1`` the same source runs in the
-interpreter; the tests use that as the plain reference implementation of the fast path.
+Every function here is written once as plain Python on scalars and arrays and compiled by numba:
+serial (``step_serial``, the single env) and with ``prange`` over vehicles (``step_parallel``,
+the vector envs) by the JIT, and the serial entry points once more ahead of time at install
+(``agv_env._aot``, see :mod:`agv_env._backend`; importing this module imports numba, which a
+single env with that module never does). With ``NUMBA_DISABLE_JIT=1`` the same source runs in
+the interpreter; the tests use that as the plain reference implementation of the fast path.
 
 No ``fastmath``: speed must not change results.
 """
