@@ -72,10 +72,15 @@ def _aot() -> tuple[Any, str]:
     """(the ahead-of-time module or None, why)."""
     try:
         module = importlib.import_module(f"agv_env.{AOT_MODULE}")
-    except ImportError as e:
-        return None, (f"not built ({e}); it is compiled at install when numba's pycc and a C compiler "
-                      "are there (make aot rebuilds it)")
-    if module.stamp() != source_stamp():
+        built = int(module.stamp())
+    except Exception as e:  # not there, or not ours (no stamp): either way the JIT runs
+        return None, (f"not built ({type(e).__name__}: {e}); it is compiled at install when numba's pycc "
+                      "and a C compiler are there (make aot rebuilds it)")
+    try:
+        current = source_stamp()
+    except OSError as e:
+        return None, f"cannot be checked against the kernel sources ({e})"
+    if built != current:
         return None, "stale: the kernel sources changed after it was built (make aot rebuilds it)"
     return module, "built from these kernel sources"
 

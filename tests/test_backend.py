@@ -167,6 +167,14 @@ def test_missing_module_falls_back_to_jit(monkeypatch: pytest.MonkeyPatch, fresh
     assert np.isfinite(env.step(np.array([1.0, 1.0]))[0]).all()
 
 
+def test_a_module_without_a_stamp_is_not_taken(monkeypatch: pytest.MonkeyPatch, fresh_cache: None) -> None:
+    monkeypatch.delenv(_backend.ENV_VAR, raising=False)
+    monkeypatch.setattr(_backend, "AOT_MODULE", "layout")  # importable, but not a kernels module
+    use, why = _backend.aot_status()
+    assert not use and "AttributeError" in why
+    assert _backend.kernels(parallel=False).origin == "jit"
+
+
 def test_numba_disable_jit_runs_the_plain_python_kernels(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv(_backend.ENV_VAR, raising=False)
     monkeypatch.setenv("NUMBA_DISABLE_JIT", "1")
