@@ -506,7 +506,7 @@ class TrackingCore:
             if ranges:
                 self.P[rows] = pack_params(new_params, self.dt_sim)
         self.kernels.init(self.S, self.P, self.bank, self.meta, self._c, rows, unit, self._noise, fixed, self.obs,
-                    self.out, self.flags)
+                          self.out, self.flags)
 
     def terminations(self, rows: np.ndarray | None = None) -> np.ndarray:
         """Why each vehicle of ``rows`` (default: all) terminated at the last step, as an object
@@ -538,7 +538,7 @@ class TrackingCore:
                                  f"got {np.shape(actions)}")
             a = a.reshape(self.num_envs, 2)
         bad = self.kernels.step(self.S, self.P, self.bank, self.meta, self._c, a,
-                           self._no_skip if skip is None else skip, self.obs, self.out, self.flags)
+                                self._no_skip if skip is None else skip, self.obs, self.out, self.flags)
         if bad >= 0:
             raise ValueError(f"action {a[bad].tolist()} of env {bad} is not finite; actions must be "
                              "finite (values outside [-1, 1] are clipped); nothing was stepped")
