@@ -15,12 +15,11 @@ from pathlib import Path
 from agv_env import _backend
 
 # Layout "A" (any strides) throughout: the module checks types but must not reject a view.
-_STATE = "f8[:, :]"
 SIGNATURES = {
     # _step_impl(state, params, bank, meta, cfg, action, skip, obs, out, flags) -> first bad row or -1
-    "step": f"i8({_STATE}, f8[:, :], f8[:, :], f8[:, :], f8[:], f8[:, :], b1[:], f4[:, :], f8[:, :], b1[:, :])",
+    "step": "i8(f8[:, :], f8[:, :], f8[:, :], f8[:, :], f8[:], f8[:, :], b1[:], f4[:, :], f8[:, :], b1[:, :])",
     # _init_impl(state, params, bank, meta, cfg, rows, unit, noise, fixed, obs, out, flags)
-    "init": f"void({_STATE}, f8[:, :], f8[:, :], f8[:, :], f8[:], i8[:], f8[:, :], f8[:], f8[:], f4[:, :], "
+    "init": "void(f8[:, :], f8[:, :], f8[:, :], f8[:, :], f8[:], i8[:], f8[:, :], f8[:], f8[:], f4[:, :], "
             "f8[:, :], b1[:, :])",
     # build_road(u, args, duration, out) -> speed cap
     "build_road": "f8(f8[:], f8[:], f8, f8[:, :])",

@@ -228,7 +228,7 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
         values = core.out[0].tolist()
         info = info_dict(values)
         terminated, truncated = core.flags[0].tolist()
-        info["termination"] = core.termination(0) if terminated else ""
+        info["termination"] = core.termination(0)  # "" unless terminated
         if self.render_mode is not None:
             self._record()
             if self.render_mode == "human":
