@@ -61,13 +61,8 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(prog="python -m agv_env._aot_build", description=main.__doc__)
     parser.add_argument("--if-stale", action="store_true", help="do nothing when the module is current")
-    parser.add_argument("--status", action="store_true", help="only say which kernels a single env runs, and why")
     args = parser.parse_args(argv)
     here = Path(__file__).parent
-    if args.status:
-        use, why = _backend.aot_status()
-        print(f"single env: {'ahead-of-time' if use else 'JIT'} kernels ({why}); vector envs: JIT (parallel)")
-        return 0
     if args.if_stale:
         module, why = _backend._aot()
         if module is not None:

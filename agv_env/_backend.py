@@ -35,9 +35,10 @@ CHOICES = ("auto", "aot", "jit")
 AOT_MODULE = "_aot"  # agv_env._aot: the extension setup.py builds
 # Every file the compiled kernels are built from (the modules agv_env._kernels imports, itself
 # included; a test checks the list is complete). Their bytes make the stamp.
-KERNEL_SOURCES = ("_kernels.py", "actuators.py", "dynamics.py", "layout.py", "params.py", "roads.py")
+KERNEL_SOURCES = ("_kernels.py", "actuators.py", "dynamics.py", "layout.py", "params.py", "roads.py", "validation.py")
 
-__all__ = ["AOT_MODULE", "CHOICES", "ENV_VAR", "KERNEL_SOURCES", "Kernels", "aot_status", "kernels", "source_stamp"]
+__all__ = ["AOT_MODULE", "CHOICES", "ENV_VAR", "KERNEL_SOURCES", "Kernels", "aot_status", "kernel_status", "kernels",
+           "source_stamp"]
 
 
 class Kernels(NamedTuple):
@@ -94,6 +95,16 @@ def aot_status() -> tuple[bool, str]:
         return False, "NUMBA_DISABLE_JIT is set: the plain-Python kernels run"
     module, why = _aot()
     return module is not None, why
+
+
+def kernel_status() -> dict[str, str]:
+    """Which kernels the envs run, and why: ``single_env`` (``"aot"``: compiled ahead of time at
+    install; ``"jit"``: numba's JIT; ``"python"``: plain Python under ``NUMBA_DISABLE_JIT``),
+    ``vector_envs`` (always numba's parallel JIT, or plain Python) and ``why``."""
+    use, why = aot_status()
+    plain = os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0")
+    return {"single_env": "aot" if use else "python" if plain else "jit",
+            "vector_envs": "python" if plain else "jit", "why": why}
 
 
 def kernels(parallel: bool) -> Kernels:

@@ -133,7 +133,7 @@ _jit = njit(cache=True, nogil=True)
 
 
 # ---------------------------------------------------------------------------------------------
-# Vehicle body: dynamic bicycle with a kinematic blend at low speed (DESIGN sec. 3.2)
+# Vehicle body: dynamic bicycle with a kinematic blend at low speed (docs/physics.md#body, #low-speed)
 # ---------------------------------------------------------------------------------------------
 @_jit
 def body_derivatives(p, tyre, psi, vy, r, delta, vx):  # type: ignore[no-untyped-def]
@@ -209,6 +209,7 @@ def body_rk4(p, tyre, dt, s, delta0, delta1, vx0, vx1):  # type: ignore[no-untyp
 
 # ---------------------------------------------------------------------------------------------
 # DC motors (eqs. 3.41-3.44) with the driver's current limit inside the integration
+# (docs/physics.md#motors, #current-limit)
 # (agv_env.actuators.motor_step); the fast path is the exact zero-order hold of the linear parts,
 # taken when the current provably stays inside the limit over the step.
 # ---------------------------------------------------------------------------------------------
@@ -264,7 +265,7 @@ def drive_motor_substep(p, s, u, dt):  # type: ignore[no-untyped-def]
 
 
 # ---------------------------------------------------------------------------------------------
-# Reference lookup and projection (DESIGN sec. 4)
+# Reference lookup and projection (docs/physics.md#references)
 # ---------------------------------------------------------------------------------------------
 @_jit
 def ref_index(ref, f):  # type: ignore[no-untyped-def]

@@ -19,267 +19,22 @@ import numpy as np
 
 from agv_env import _backend
 from agv_env import layout as L
+from agv_env.config import ACTION_MODES, INITIAL_NOISE_KEYS, ROAD, ROAD_CORRIDOR, TYRE_MODELS, EnvConfig
 from agv_env.dynamics import V_KIN_HIGH, lateral_stiffness_bound, pack_params
-from agv_env.params import VehicleParams, resolve_params
-from agv_env.references import SCENARIOS, Reference, build_reference, resample_path, scenario_options
+from agv_env.params import VehicleParams
+from agv_env.references import Reference, build_reference, resample_path
 from agv_env.roads import DT_ROAD, N_DRAWS, road_arguments, road_options
+from agv_env.validation import finite
 
-ROAD = "random_road"
-#: every scenario name: the fixed ones of agv_env.references and the procedural roads
-SCENARIO_NAMES: tuple[str, ...] = (*SCENARIOS, ROAD)
-ROAD_CORRIDOR = 4.0  # default max_lateral_error of random roads [m]
-
-ACTION_MODES = {"voltage": L.MODE_VOLTAGE, "setpoint": L.MODE_SETPOINT, "ideal": L.MODE_IDEAL}
-TYRE_MODELS = {"atan": L.TYRE_ATAN, "linear": L.TYRE_LINEAR, "saturated": L.TYRE_SATURATED}
-
-# Ranges for ``randomize=True``: multipliers of the nominal value.
-DEFAULT_RANDOMIZE: dict[str, tuple[float, float]] = {
-    "mass": (0.9, 1.1),
-    "yaw_inertia": (0.9, 1.1),
-    "cornering_stiffness_front": (0.5, 1.0),
-    "cornering_stiffness_rear": (0.5, 1.0),
-}
-INITIAL_NOISE_KEYS = ("lateral", "heading", "speed")
 RESET_OPTION_KEYS = ("lateral_offset", "heading_offset", "speed")
 
 
-def default_config() -> dict[str, Any]:
-    """Every configuration key, with its unit. Keyword arguments of the envs override these."""
-    return {
-        "scenario": "sine_heading",  # a name of SCENARIO_NAMES, or a list of them (each reset draws one)
-        "scenario_weights": None,  # None (uniform) | one weight >= 0 per listed scenario
-        "action_mode": "voltage",  # voltage | setpoint | ideal
-        "tyre_model": "atan",  # atan | linear | saturated
-        "params": "thesis",  # preset name or VehicleParams, or a list of them: one per sub-env
-        "control_frequency": 100.0,  # policy rate [Hz]
-        "physics_frequency": 200.0,  # simulation rate [Hz], rounded up to a multiple of the above
-        "horizon": 20.0,  # episode length before truncation [s]
-        "max_episode_steps": None,  # None | steps: episodes end at the earlier of this and horizon
-        "max_lateral_error": None,  # corridor half-width: terminate beyond it [m]; None: the scenario's (4 m,
-        #                             25 m for the heading step)
-        "randomize": None,  # None | True | {VehicleParams field: (low, high) absolute}
-        "obs_noise": None,  # None | std for every field | {obs field: std}, in the field's unit
-        "initial_noise": {"lateral": 0.1, "heading": 0.02, "speed": 0.5},  # uniform +- [m, rad, m/s]
-        "preview_times": (0.0, 0.25, 0.5, 0.75, 1.0),  # curvature preview ahead [s]
-        "reward_weights": {  # reward = sum of the named terms, each weight * a term in [-1, 0] (alive: +1)
-            "lateral": 0.6,  # * -min(1, |lateral error| / 2 m)^2
-            "heading": 0.1,  # * -(heading error / pi rad)^2
-            "speed": 0.1,  # * -min(1, |speed error| / 5 m/s)^2
-            "effort": 0.01,  # * -|action|^2 / 2 (normalized action)
-            "rate": 0.1,  # * -|action - previous action|_1 / 4: the total variation of the action
-            "alive": 1.0,  # * 1 per step not terminated; above the other weights' sum, so a step on
-            #                the path is always worth more than leaving the corridor
-        },
-        "scenario_options": {},  # options of the scenario (also plain keywords); for a list {name: {options}}
-    }
-
-
-def make_config(kwargs: Mapping[str, Any], external: str | None = None,
-                defaults: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Merge keyword arguments into :func:`default_config`, validating every key and value.
-
-    Keywords that are neither config keys nor options of the chosen scenario raise ValueError
-    naming the valid choices.
-
-    :param external: for envs that give each vehicle its path themselves (the highway-env
-        scenarios, through :meth:`TrackingCore.load_path`): the name of that scenario. ``scenario``
-        is then fixed and not a keyword.
-    :param defaults: the keys (with defaults) an env adds to :func:`default_config`, or whose
-        defaults it changes; they are validated by that env
-    """
-    cfg = default_config()
-    if defaults:
-        cfg.update(defaults)
-    if "config" in kwargs:
-        raise ValueError("pass configuration keys as keyword arguments, not config=")
-    if external is not None:
-        if "scenario" in kwargs or "scenario_weights" in kwargs or "scenario_options" in kwargs:
-            raise ValueError(f"this env's scenario is {external!r} (its path comes from the road); scenario, "
-                             "scenario_weights and scenario_options are not keywords of it")
-        cfg["scenario"] = external
-    scenario = kwargs.get("scenario", cfg["scenario"])
-    names = (external,) if external is not None else _scenario_names(scenario)
-    single = isinstance(scenario, str)
-    valid_opts = () if external is not None else _options_of(names[0]) if single else ()
-    scen_opts: dict[str, Any] = {}
-    for key, value in kwargs.items():
-        if key == "scenario_options":
-            if not isinstance(value, Mapping):
-                raise ValueError(f"scenario_options must be a dict, got {type(value).__name__}")
-            scen_opts.update(dict(value))
-        elif key in cfg and key not in ("scenarios", "options_by_scenario", "external"):
-            cfg[key] = value
-        elif key in valid_opts:
-            scen_opts[key] = value
-        else:
-            hint = ("" if external is not None else
-                    f"; options of scenario {scenario!r}: {', '.join(valid_opts) or '(none)'}" if single else
-                    "; with a scenario list give options per name: scenario_options={name: {option: value}}")
-            hidden = ("scenario_options",) if external is None else ("scenario_options", "scenario", "scenario_weights")
-            raise ValueError(f"unknown keyword {key!r}; valid keywords: "
-                             f"{', '.join(k for k in cfg if k not in hidden)}{hint}")
-    if single:
-        by_name = {names[0]: scen_opts}
-    else:
-        unknown = sorted(set(scen_opts) - set(names))
-        if unknown:
-            raise ValueError(f"scenario_options for a list is {{name: {{options}}}}; {', '.join(map(repr, unknown))} "
-                             f"is not a listed scenario ({', '.join(names)})")
-        by_name = {}
-        for name in names:
-            opts = scen_opts.get(name, {})
-            if not isinstance(opts, Mapping):
-                raise ValueError(f"scenario_options[{name!r}] must be a dict of options, got {opts!r}")
-            by_name[name] = dict(opts)
-    cfg["scenario_options"] = scen_opts
-    cfg["external"] = external is not None
-    cfg["scenarios"] = names
-    cfg["options_by_scenario"] = by_name
-    cfg["scenario_weights"] = _weights(cfg["scenario_weights"], names)
-    _choice("action_mode", cfg["action_mode"], ACTION_MODES)
-    _choice("tyre_model", cfg["tyre_model"], TYRE_MODELS)
-    if isinstance(cfg["params"], (list, tuple)):  # one vehicle per sub-env
-        if not cfg["params"]:
-            raise ValueError("params as a list needs one preset name or VehicleParams per sub-env, got []")
-        cfg["params_per_env"] = tuple(resolve_params(p) for p in cfg["params"])
-        cfg["params"] = cfg["params_per_env"][0]
-    else:
-        cfg["params"] = resolve_params(cfg["params"])
-        cfg["params_per_env"] = None
-    for key in ("control_frequency", "physics_frequency", "horizon", "max_lateral_error"):
-        value = cfg[key]
-        if key == "max_lateral_error" and value is None:
-            continue
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-            raise ValueError(f"{key} must be a finite number > 0, got {value!r}")
-        cfg[key] = float(value)
-    steps = cfg["max_episode_steps"]
-    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1):
-        raise ValueError(f"max_episode_steps must be None or an integer >= 1, got {steps!r}")
-    weights = dict(default_config()["reward_weights"])
-    for key, value in dict(cfg["reward_weights"]).items():
-        if key not in weights:
-            raise ValueError(f"unknown reward term {key!r}; valid terms: {', '.join(L.REWARD_TERMS)}")
-        weights[key] = _finite(f"reward_weights[{key!r}]", value)
-    cfg["reward_weights"] = weights
-    noise = dict(default_config()["initial_noise"])
-    given = cfg["initial_noise"]
-    if isinstance(given, (int, float)) and not isinstance(given, bool):
-        given = {k: given for k in INITIAL_NOISE_KEYS}
-    for key, value in dict(given or {k: 0.0 for k in INITIAL_NOISE_KEYS}).items():
-        if key not in noise:
-            raise ValueError(f"unknown initial_noise key {key!r}; valid keys: {', '.join(INITIAL_NOISE_KEYS)}")
-        noise[key] = _nonneg(f"initial_noise[{key!r}]", value)
-    cfg["initial_noise"] = noise
-    prev = tuple(float(v) for v in cfg["preview_times"])
-    if len(prev) != L.N_PREVIEW or not all(math.isfinite(v) and v >= 0 for v in prev):
-        raise ValueError(f"preview_times must be {L.N_PREVIEW} finite times >= 0 s, got {cfg['preview_times']!r}")
-    cfg["preview_times"] = prev
-    cfg["randomize"] = _randomize_ranges(cfg["randomize"], cfg["params"])
-    cfg["obs_noise"] = _obs_noise(cfg["obs_noise"])
-    return cfg
-
-
-def _scenario_names(scenario: Any) -> tuple[str, ...]:
-    names = [scenario] if isinstance(scenario, str) else scenario
-    if not isinstance(names, (list, tuple)) or not names:
-        raise ValueError(f"scenario must be a name or a non-empty list of names; valid scenarios: "
-                         f"{', '.join(SCENARIO_NAMES)}; got {scenario!r}")
-    for name in names:
-        if not isinstance(name, str) or name not in SCENARIO_NAMES:
-            raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIO_NAMES)}")
-    if len(set(names)) != len(names):
-        raise ValueError(f"scenario list has duplicates: {list(names)} (use scenario_weights to weight them)")
-    return tuple(names)
-
-
-def _options_of(name: str) -> tuple[str, ...]:
-    if name == ROAD:
-        return tuple(road_options({}).__dataclass_fields__)
-    return scenario_options(name)
-
-
-def _weights(spec: Any, names: tuple[str, ...]) -> np.ndarray:
-    """Probabilities of the scenarios (uniform by default)."""
-    if spec is None:
-        w = np.ones(len(names))
-    else:
-        try:
-            w = np.array([float(v) for v in spec])
-        except (TypeError, ValueError):
-            raise ValueError(f"scenario_weights must be numbers, one per scenario, got {spec!r}") from None
-        if w.shape != (len(names),) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
-            raise ValueError(f"scenario_weights must be {len(names)} finite weights >= 0 with a positive sum "
-                             f"(one per scenario of {list(names)}), got {spec!r}")
-    return w / w.sum()
-
-
-def _choice(key: str, value: Any, valid: Mapping[str, int]) -> None:
-    if value not in valid:
-        raise ValueError(f"unknown {key} {value!r}; valid choices: {', '.join(valid)}")
-
-
-def _finite(name: str, value: Any) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(out):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return out
-
-
-def _nonneg(name: str, value: Any) -> float:
-    out = _finite(name, value)
-    if out < 0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
-    return out
-
-
-def _randomize_ranges(spec: Any, params: VehicleParams) -> dict[str, tuple[float, float]] | None:
-    if spec is None or spec is False:
-        return None
-    if spec is True:
-        return {k: (getattr(params, k) * lo, getattr(params, k) * hi) for k, (lo, hi) in DEFAULT_RANDOMIZE.items()}
-    if not isinstance(spec, Mapping):
-        raise ValueError(f"randomize must be None, True or a dict {{field: (low, high)}}, got {spec!r}")
-    fields = VehicleParams.scalar_fields()
-    out = {}
-    for key in sorted(spec):
-        if key not in fields:
-            raise ValueError(f"randomize: unknown VehicleParams field {key!r}; valid fields: {', '.join(fields)}")
-        try:
-            lo, hi = (float(v) for v in spec[key])
-        except (TypeError, ValueError):
-            raise ValueError(f"randomize[{key!r}] must be a (low, high) pair, got {spec[key]!r}") from None
-        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-            raise ValueError(f"randomize[{key!r}] must be finite with low <= high, got {(lo, hi)}")
-        out[key] = (lo, hi)
-    return out
-
-
-def _obs_noise(spec: Any) -> np.ndarray | None:
-    if spec is None:
-        return None
-    std = np.zeros(L.N_OBS)
-    if isinstance(spec, Mapping):
-        for key, value in spec.items():
-            if key not in L.OBS_INDEX:
-                raise ValueError(f"obs_noise: unknown observation field {key!r}; "
-                                 f"valid fields: {', '.join(L.OBS_FIELDS)}")
-            std[L.OBS_INDEX[key]] = _nonneg(f"obs_noise[{key!r}]", value)
-    else:
-        std[:] = _nonneg("obs_noise", spec)
-    return std if np.any(std > 0) else None
-
-
-def observation_bounds(cfg: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """Finite bounds of every observation field, from the termination limit and physical limits;
-    observations are clipped to them (only the lateral error at a terminating step reaches them
-    in normal driving)."""
-    corridor = cfg["max_lateral_error"]
+def observation_bounds(cfg: EnvConfig, corridor: float) -> tuple[np.ndarray, np.ndarray]:
+    """Finite bounds of every observation field, from the termination limit ``corridor`` [m] and
+    physical limits; observations are clipped to them (only the lateral error at a terminating
+    step reaches them in normal driving)."""
     highs = []
-    for p in cfg.get("params_per_env") or (cfg["params"],):  # the widest over every sub-env's vehicle
+    for p in cfg.params_per_env or (cfg.params,):  # the widest over every sub-env's vehicle
         v_max = 1.5 * p.drive.no_load_speed * p.wheel_radius / p.drive.gear_ratio  # [m/s]
         rate_max = 2.0 * p.steering.no_load_speed / p.steering.gear_ratio  # road wheel [rad/s]
         hi = {
@@ -301,7 +56,7 @@ class TrackingCore:
     :param cfg: a configuration from :func:`make_config`
     """
 
-    def __init__(self, num_envs: int, cfg: dict[str, Any]) -> None:
+    def __init__(self, num_envs: int, cfg: EnvConfig) -> None:
         if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         self.num_envs = n = int(num_envs)
@@ -335,12 +90,12 @@ class TrackingCore:
         entries: list[np.ndarray | None] = []  # meta row of each fixed scenario; None: a road slot
         corridors: list[float] = []
         offset = 0
-        self._road_args: np.ndarray | None = None
+        self.road_args: np.ndarray | None = None
         for k, name in enumerate(self.scenarios):
             opts = cfg["options_by_scenario"][name]
             if name == ROAD or cfg.get("external"):  # a slot per vehicle, filled at its resets
                 if name == ROAD:
-                    self._road_args = road_arguments(road_options(opts), self.params)
+                    self.road_args = road_arguments(road_options(opts), self.params)
                 corridors.append(ROAD_CORRIDOR)
                 entries.append(None)
                 continue
@@ -358,8 +113,8 @@ class TrackingCore:
         self.bank = np.concatenate(tables, axis=0) if len(tables) > 1 else tables[0]
         self._entries = entries
         self._road_corridor = ROAD_CORRIDOR if user_corridor is None else user_corridor
-        if user_corridor is None:  # the widest corridor bounds the observation
-            cfg["max_lateral_error"] = max(corridors)
+        #: the corridor half-width in force [m]: as configured, else the widest of the scenarios'
+        self.max_lateral_error: float = max(corridors) if user_corridor is None else user_corridor
         self.meta = np.zeros((n, L.N_META))
         self.meta[:] = self._entry(0, 0)
         if entries[0] is None:  # each vehicle its own road slot
@@ -374,11 +129,13 @@ class TrackingCore:
         c[L.C_WINDOW] = 200
         for k, name in enumerate(L.REWARD_TERMS):
             c[L.C_W0 + k] = cfg["reward_weights"][name]
-        self.obs_low, self.obs_high = observation_bounds(cfg)
+        self.obs_low, self.obs_high = observation_bounds(cfg, self.max_lateral_error)
         c[L.C_PREVIEW:L.C_PREVIEW + L.N_PREVIEW] = cfg["preview_times"]
         c[L.C_LO:L.C_LO + L.N_OBS] = self.obs_low
         c[L.C_HI:L.C_HI + L.N_OBS] = self.obs_high
-        self._c = c
+        #: the kernel's configuration row (agv_env.layout ``C_*``): mode, tyre model, rates, reward
+        #: weights, preview times, observation bounds
+        self.kernel_config = c
         self.P = np.tile(pack_params([self.params], self.dt_sim)[0], (n, 1)) if per_env is None \
             else pack_params(self.nominal, self.dt_sim)
         self.env_params: list[VehicleParams] = list(self.nominal)
@@ -389,10 +146,11 @@ class TrackingCore:
         self.rew = self.out[:, L.OUT_REWARD0:L.OUT_REWARD]
         self.reward = self.out[:, L.OUT_REWARD]
         self.flags = np.zeros((n, 2), dtype=np.bool_)
-        self._no_skip = np.zeros(n, dtype=np.bool_)
+        self.no_skip = np.zeros(n, dtype=np.bool_)
         self.kernels = _backend.kernels(parallel=n > 1)  # compiled ahead of time or by numba's JIT
         noise = cfg["initial_noise"]
-        self._noise = np.array([noise[k] for k in INITIAL_NOISE_KEYS])  # the kernel's order: lateral, heading, speed
+        #: amplitudes of the initial-state noise, the kernel's order: lateral, heading, speed
+        self.initial_noise = np.array([noise[k] for k in INITIAL_NOISE_KEYS])
         self._no_options = np.full(3, np.nan)
         self._plain = len(self.scenarios) == 1 and entries[0] is not None and not cfg["randomize"]
 
@@ -465,6 +223,10 @@ class TrackingCore:
         return Reference(self.scenario_of(0), self.table(0), float(m[L.M_DT]), timing, float(m[L.M_PSI0]),
                          float(m[L.M_CORRIDOR]))
 
+    def corridors(self) -> np.ndarray:
+        """Each vehicle's corridor half-width on its current reference [m], (N,)."""
+        return self.meta[:, L.M_CORRIDOR].copy()
+
     def scenario_of(self, row: int) -> str:
         """The scenario vehicle ``row`` tracks now."""
         return self.scenarios[int(self.meta[row, L.M_SCEN])]
@@ -495,8 +257,8 @@ class TrackingCore:
                     pick = np.random.Generator(rng.bit_generator.jumped()).random()  # type: ignore[attr-defined]
                     scen = int(np.searchsorted(self._cum_weights, pick, side="right"))
                     self.meta[row] = self._entry(min(scen, len(self.scenarios) - 1), row)
-                if self._road_args is not None and self._entries[int(self.meta[row, L.M_SCEN])] is None:  # a new road
-                    self.kernels.build_road(rng.random(N_DRAWS), self._road_args, self.duration, self.table(row))
+                if self.road_args is not None and self._entries[int(self.meta[row, L.M_SCEN])] is None:  # a new road
+                    self.kernels.build_road(rng.random(N_DRAWS), self.road_args, self.duration, self.table(row))
                 if ranges:
                     draws: dict[str, Any] = {key: float(rng.uniform(lo, hi)) for key, (lo, hi) in ranges.items()}
                     p = dataclasses.replace(self.nominal[row], **draws)
@@ -505,8 +267,8 @@ class TrackingCore:
                 rng.random(out=unit[k])
             if ranges:
                 self.P[rows] = pack_params(new_params, self.dt_sim)
-        self.kernels.init(self.S, self.P, self.bank, self.meta, self._c, rows, unit, self._noise, fixed, self.obs,
-                          self.out, self.flags)
+        self.kernels.init(self.S, self.P, self.bank, self.meta, self.kernel_config, rows, unit, self.initial_noise,
+                          fixed, self.obs, self.out, self.flags)
 
     def terminations(self, rows: np.ndarray | None = None) -> np.ndarray:
         """Why each vehicle of ``rows`` (default: all) terminated at the last step, as an object
@@ -537,8 +299,8 @@ class TrackingCore:
                 raise ValueError(f"action must have shape {(self.num_envs, 2) if self.num_envs > 1 else (2,)}, "
                                  f"got {np.shape(actions)}")
             a = a.reshape(self.num_envs, 2)
-        bad = self.kernels.step(self.S, self.P, self.bank, self.meta, self._c, a,
-                                self._no_skip if skip is None else skip, self.obs, self.out, self.flags)
+        bad = self.kernels.step(self.S, self.P, self.bank, self.meta, self.kernel_config, a,
+                                self.no_skip if skip is None else skip, self.obs, self.out, self.flags)
         if bad >= 0:
             raise ValueError(f"action {a[bad].tolist()} of env {bad} is not finite; actions must be "
                              "finite (values outside [-1, 1] are clipped); nothing was stepped")
@@ -569,5 +331,5 @@ def _reset_options(options: Mapping[str, Any]) -> np.ndarray:
     for key, value in options.items():
         if key not in RESET_OPTION_KEYS:
             raise ValueError(f"unknown reset option {key!r}; valid options: {', '.join(RESET_OPTION_KEYS)}")
-        out[RESET_OPTION_KEYS.index(key)] = _finite(f"reset option {key!r}", value)
+        out[RESET_OPTION_KEYS.index(key)] = finite(f"reset option {key!r}", value)
     return out

@@ -14,7 +14,7 @@ import numpy as np
 from agv_env import layout as L
 from agv_env.params import GRAVITY, MotorParams, VehicleParams
 
-# The body model's low-speed blend (DESIGN sec. 3.2): the kernel integrates it, the core sizes the
+# The body model's low-speed blend (docs/physics.md#low-speed): the kernel integrates it, the core sizes the
 # physics step on it.
 V_KIN_LOW = 0.5  # below this speed the bicycle is purely kinematic [m/s]
 V_KIN_HIGH = 1.5  # above this speed it is purely dynamic [m/s]
@@ -181,7 +181,7 @@ def error_model(params: VehicleParams | Sequence[VehicleParams],
     """Tracking-error model (Rajamani eq. 2.45) for x = [e1, e1', e2, e2'], batched.
 
     x' = A x + B1 delta + B2 psi'_des, with the thesis's eq. 3.31/3.40 typos corrected
-    (DESIGN.md sec. 3.2). Here e1 is the lateral offset and e2 = psi - psi_des (Rajamani's
+    (docs/physics.md#error-model). Here e1 is the lateral offset and e2 = psi - psi_des (Rajamani's
     actual-minus-desired sign; the env's observation uses reference minus actual).
 
     :param params: one vehicle or a sequence of N

@@ -19,10 +19,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from agv_env.layout import M_CORRIDOR
-from agv_env.metrics import episode_metrics
+from agv_env.metrics import episode_metrics, step_info
+from agv_env.registration import resolve_env
 
-__all__ = ["Predictor", "episode_table", "make_env", "rollout"]
+__all__ = ["STEP_KEYS", "Predictor", "episode_table", "heading_step", "make_env", "rollout"]
 
 TRACE_FIELDS = ("t", "heading_error", "speed_error", "lateral_error", "heading", "heading_ref", "speed",
                 "speed_ref", "u_steer", "u_drive", "x", "y", "x_ref", "y_ref")
@@ -34,25 +34,20 @@ class Predictor(Protocol):
 
 
 def make_env(scenario: Any, render_mode: str | None = None, **env_kwargs: Any) -> Any:
-    """A single env of ``scenario``: a scenario name (or list) of ``agv_env/Tracking-v0``, or
-    one of the highway-env ids of ``agv_env.HIGHWAY_IDS`` (then ``env_kwargs`` are its own)."""
+    """A single env of ``scenario`` (:func:`agv_env.resolve_env`: a scenario name or list of
+    ``agv_env/Tracking-v0``, or a highway-env id, whose ``env_kwargs`` are then its own)."""
     import gymnasium as gym
 
-    from agv_env import HIGHWAY_IDS
-
-    if isinstance(scenario, str) and scenario in HIGHWAY_IDS:
-        return gym.make(scenario, render_mode=render_mode, **env_kwargs)
-    return gym.make("agv_env/Tracking-v0", render_mode=render_mode, scenario=scenario, **env_kwargs)
+    choice = resolve_env(scenario)
+    return gym.make(choice.env_id, render_mode=render_mode, **choice.kwargs, **env_kwargs)
 
 
-def _vector_env(n: int, env_kwargs: dict[str, Any]) -> tuple[Any, np.ndarray, dict[str, Any]]:
+def _vector_env(n: int, env_kwargs: dict[str, Any]) -> tuple[Any, np.ndarray, Any]:
     """The vector env of a rollout, its corridor half-widths and its config: the native batched
     env, or for a highway-env id Gymnasium's sync vector env of its single envs (one vehicle
     per sub-env when ``params`` is a list)."""
-    from agv_env import HIGHWAY_IDS
-
-    scenario = env_kwargs.get("scenario")
-    if isinstance(scenario, str) and scenario in HIGHWAY_IDS:
+    scenario = env_kwargs.get("scenario", "sine_heading")
+    if resolve_env(scenario).highway:
         import functools
 
         import gymnasium as gym
@@ -66,12 +61,12 @@ def _vector_env(n: int, env_kwargs: dict[str, Any]) -> tuple[Any, np.ndarray, di
                for p in per_env]
         venv = gym.vector.SyncVectorEnv(fns)
         singles: list[Any] = [e.unwrapped for e in venv.envs]
-        corridor = np.array([e._core.meta[0, M_CORRIDOR] for e in singles])
+        corridor = np.array([e.core.corridors()[0] for e in singles])
         return venv, corridor, singles[0].config
     from agv_env.envs import TrackingVectorEnv
 
     env = TrackingVectorEnv(n, **env_kwargs)
-    return env, env._core.meta[:, M_CORRIDOR].copy(), env.config
+    return env, env.core.corridors(), env.config
 
 
 def rollout(policy: Predictor, seeds: Sequence[int], fields: Sequence[str] = TRACE_FIELDS,
@@ -149,3 +144,15 @@ def episode_table(traces: dict[str, Any]) -> list[dict[str, Any]]:
                                     traces["lateral_error"][:m, i], u, limits, bool(traces["terminated"][i]),
                                     traces["compute_s"][:m - 1] / n))
     return rows
+
+
+#: the step-response figures of :func:`heading_step` that the benchmark reports
+STEP_KEYS = ("rise_time", "settling_time", "overshoot")
+
+
+def heading_step(traces: dict[str, Any], i: int) -> dict[str, float]:
+    """:func:`agv_env.metrics.step_info` of episode ``i``'s heading in a :func:`rollout`, from its
+    initial heading to the reference heading of the step (raises ValueError if they coincide)."""
+    n = int(traces["length"][i]) + 1
+    return step_info(traces["t"][:n, i], traces["heading"][:n, i], y_final=float(traces["heading_ref"][0, i]),
+                     y_initial=float(traces["heading"][0, i]))

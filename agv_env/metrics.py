@@ -1,4 +1,4 @@
-"""Tracking and step-response metrics (DESIGN.md sec. 7), shared by tuning, tests and benchmarks.
+"""Tracking and step-response metrics, shared by tuning, tests and benchmarks (docs/benchmark.md#method).
 
 Every function takes sampled signals (time first) and returns plain floats or a documented dict,
 in the style of python-control. Integrals use the trapezoid rule on the given samples.
@@ -87,7 +87,7 @@ def channel_metrics(t: np.ndarray, e: np.ndarray) -> dict[str, float]:
 def episode_metrics(t: np.ndarray, heading_error: np.ndarray, speed_error: np.ndarray, lateral_error: np.ndarray,
                     u: np.ndarray, u_limits: Sequence[float], terminated: bool,
                     compute_times: np.ndarray | None = None) -> dict[str, Any]:
-    """Everything DESIGN.md sec. 7 lists for one episode.
+    """Every tracking metric of one episode.
 
     :param t: sample times [s], (T,)
     :param u: the physical inputs applied, (T, 2) [steering, drive]

@@ -14,6 +14,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from agv_env.validation import nonnegative, positive
+
 GRAVITY = 9.81  # [m/s^2]
 
 
@@ -21,9 +23,7 @@ def _check_positive(obj: Any, exclude: tuple[str, ...] = ()) -> None:
     for f in dataclasses.fields(obj):
         if f.name in exclude:
             continue
-        value = getattr(obj, f.name)
-        if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-            raise ValueError(f"{type(obj).__name__}.{f.name} must be a finite number > 0, got {value!r}")
+        positive(f"{type(obj).__name__}.{f.name}", getattr(obj, f.name))
 
 
 @dataclass(frozen=True)
@@ -54,8 +54,7 @@ class MotorParams:
 
     def __post_init__(self) -> None:
         _check_positive(self, exclude=("viscous_friction",))
-        if not np.isfinite(self.viscous_friction) or self.viscous_friction < 0:
-            raise ValueError(f"viscous_friction must be finite and >= 0, got {self.viscous_friction}")
+        nonnegative(f"{type(self).__name__}.viscous_friction", self.viscous_friction)
 
     @property
     def max_torque(self) -> float:
@@ -149,9 +148,7 @@ class VehicleParams:
         _check_positive(self, exclude=("rolling_resistance", "drag_area", "steer_servo_kd",
                                        "steering", "drive"))
         for name in ("rolling_resistance", "drag_area", "steer_servo_kd"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f"VehicleParams.{name} must be finite and >= 0, got {value}")
+            nonnegative(f"VehicleParams.{name}", getattr(self, name))
         if self.max_steer_angle >= np.pi / 2:
             raise ValueError(f"VehicleParams.max_steer_angle must be < pi/2 rad, got {self.max_steer_angle}")
 

@@ -1,4 +1,4 @@
-"""Reference paths and heading profiles, tabulated for the kernels (DESIGN.md sec. 4).
+"""Reference paths and heading profiles, tabulated for the kernels (docs/physics.md#references).
 
 Every reference becomes a :class:`Reference`: a table on a uniform time grid (nominal traversal)
 with columns x, y, psi, psi', psi'', v, v', kappa. Two families:
@@ -24,8 +24,9 @@ from typing import Any
 import numpy as np
 
 from agv_env import layout as L
+from agv_env.validation import choice, positive
 
-__all__ = ["SCENARIOS", "Reference", "build_reference", "load_waypoints", "scenario_options"]
+__all__ = ["NAMED_SCENARIOS", "SCENARIOS", "Reference", "build_reference", "load_waypoints", "scenario_options"]
 
 DT_REF = 0.01  # time step of every fixed reference table [s]
 _FINE = 10  # sub-samples per table step for integrating positions
@@ -147,20 +148,16 @@ def constant_heading(duration: float, heading: float = np.pi / 8, speed: float =
 
 # --- geometric paths ---------------------------------------------------------------------------
 def _check_speed(speed: float) -> None:
-    if not (np.isfinite(speed) and speed > 0):
-        raise ValueError(f"speed must be a finite number > 0 m/s, got {speed!r}")
+    positive("speed", speed, "m/s")
 
 
 def _speed_profile(kappa: np.ndarray, speed: float, speed_profile: str,
                    max_lateral_accel: float) -> np.ndarray:
     _check_speed(speed)
-    if speed_profile == "constant":
+    if choice("speed_profile", speed_profile, ("constant", "curvature")) == "constant":
         return np.full_like(kappa, speed)
-    if speed_profile == "curvature":
-        if not (np.isfinite(max_lateral_accel) and max_lateral_accel > 0):
-            raise ValueError(f"max_lateral_accel must be > 0 m/s^2, got {max_lateral_accel!r}")
-        return np.minimum(speed, np.sqrt(max_lateral_accel / np.maximum(np.abs(kappa), 1e-9)))
-    raise ValueError(f"unknown speed_profile {speed_profile!r}; valid: constant, curvature")
+    positive("max_lateral_accel", max_lateral_accel, "m/s^2")
+    return np.minimum(speed, np.sqrt(max_lateral_accel / np.maximum(np.abs(kappa), 1e-9)))
 
 
 def _path_reference(name: str, duration: float, s: np.ndarray, x: np.ndarray, y: np.ndarray,
@@ -228,8 +225,7 @@ def circle(duration: float, radius: float = 50.0, speed: float = 15.0, direction
     :param speed: v_d [m/s]
     :param direction: +1 counter-clockwise (left turn), -1 clockwise
     """
-    if not (np.isfinite(radius) and radius > 0):
-        raise ValueError(f"radius must be > 0 m, got {radius!r}")
+    positive("radius", radius, "m")
     if direction not in (1, -1):
         raise ValueError(f"direction must be 1 or -1, got {direction!r}")
     r, d = float(radius), float(direction)
@@ -250,8 +246,7 @@ def figure_eight(duration: float, size: float = 40.0, speed: float = 10.0,
     :param size: a, half the length of the eight [m]
     :param speed: v_d (or its cap with ``speed_profile="curvature"``) [m/s]
     """
-    if not (np.isfinite(size) and size > 0):
-        raise ValueError(f"size must be > 0 m, got {size!r}")
+    positive("size", size, "m")
     a = float(size)
 
     def curve(u: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -300,8 +295,7 @@ def double_lane_change(duration: float, speed: float = 60.0 / 3.6, vehicle_width
     :param lead_in: straight before the entry gate [m]
     """
     _check_speed(speed)
-    if not (np.isfinite(vehicle_width) and vehicle_width > 0):
-        raise ValueError(f"vehicle_width must be > 0 m, got {vehicle_width!r}")
+    positive("vehicle_width", vehicle_width, "m")
     length = speed * duration + lead_in + 100.0
     xs = np.linspace(-lead_in, length, int(length / 0.05) + 1)
     y, dy, ddy = iso3888_2_centreline(xs, vehicle_width)
@@ -416,6 +410,9 @@ SCENARIOS: dict[str, Callable[..., Reference]] = {
     "figure_eight": figure_eight,
     "waypoints": waypoints,
 }
+#: the fixed scenarios that need no user input (all but ``waypoints``): the thesis's two test
+#: cases, then the geometric paths
+NAMED_SCENARIOS: tuple[str, ...] = tuple(name for name in SCENARIOS if name != "waypoints")
 
 
 def scenario_options(name: str) -> tuple[str, ...]:

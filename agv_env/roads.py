@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from agv_env.params import VehicleParams
+from agv_env.validation import choice, nonnegative, positive
 
 __all__ = ["DT_ROAD", "N_DRAWS", "RoadOptions", "road_arguments", "road_options"]
 
@@ -80,15 +81,11 @@ def road_options(options: Mapping[str, Any]) -> RoadOptions:
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
             raise ValueError(f"random_road {name} must satisfy 0 < low <= high (finite), got {(lo, hi)}")
     for name in ("max_lateral_accel", "max_longitudinal_accel", "max_curvature", "max_curvature_rate"):
-        v = getattr(o, name)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-            raise ValueError(f"random_road {name} must be a finite number > 0, got {v!r}")
-    if not (isinstance(o.lead_in, (int, float)) and math.isfinite(o.lead_in) and o.lead_in >= 0):
-        raise ValueError(f"random_road lead_in must be a finite number >= 0 m, got {o.lead_in!r}")
+        positive(f"random_road {name}", getattr(o, name))
+    nonnegative("random_road lead_in", o.lead_in, "m")
     if not (isinstance(o.straight_probability, (int, float)) and 0 <= o.straight_probability <= 1):
         raise ValueError(f"random_road straight_probability must be in [0, 1], got {o.straight_probability!r}")
-    if o.speed_profile not in ("constant", "curvature"):
-        raise ValueError(f"unknown random_road speed_profile {o.speed_profile!r}; valid: constant, curvature")
+    choice("random_road speed_profile", o.speed_profile, ("constant", "curvature"))
     return RoadOptions(speed=(float(o.speed[0]), float(o.speed[1])), speed_profile=o.speed_profile,
                        max_lateral_accel=float(o.max_lateral_accel),
                        max_longitudinal_accel=float(o.max_longitudinal_accel),

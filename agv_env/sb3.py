@@ -22,7 +22,8 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from agv_env.core import TrackingCore, info_dict, make_config
+from agv_env.config import make_config
+from agv_env.core import TrackingCore, info_dict
 from agv_env.envs.tracking import batch_rngs
 
 
@@ -37,19 +38,31 @@ class TrackingVecEnv(VecEnv):
 
     def __init__(self, num_envs: int, full_info: bool = True, **kwargs: Any) -> None:
         self.config = make_config(kwargs)
-        self._core = TrackingCore(num_envs, self.config)
+        self.core = TrackingCore(num_envs, self.config)
         self.render_mode = None
         self.params = self.config["params"]
         self.full_info = full_info
-        obs_space = spaces.Box(self._core.obs_low, self._core.obs_high, dtype=np.float32)
-        super().__init__(self._core.num_envs, obs_space, spaces.Box(-1.0, 1.0, (2,), np.float32))
+        obs_space = spaces.Box(self.core.obs_low, self.core.obs_high, dtype=np.float32)
+        super().__init__(self.core.num_envs, obs_space, spaces.Box(-1.0, 1.0, (2,), np.float32))
         self._rngs: list[np.random.Generator] | None = None
         self._actions: np.ndarray | None = None
+
+    @property
+    def rngs(self) -> list[np.random.Generator]:
+        """The sub-envs' generators (empty before the first reset); assign a list of ``num_envs``
+        generators to restore a saved state (checkpoints of ``agv train``)."""
+        return list(self._rngs or [])
+
+    @rngs.setter
+    def rngs(self, generators: list[np.random.Generator]) -> None:
+        if len(generators) != self.num_envs:
+            raise ValueError(f"rngs needs one generator per sub-env ({self.num_envs}), got {len(generators)}")
+        self._rngs = list(generators)
 
     def reset(self) -> VecEnvObs:
         seeds = self._seeds if any(s is not None for s in self._seeds) else None
         self._rngs = batch_rngs(seeds, self.num_envs, self._rngs)
-        core = self._core
+        core = self.core
         if all(o == self._options[0] for o in self._options):
             core.reset_rows(np.arange(self.num_envs), self._rngs, self._options[0] or None)
         else:  # set_options gave sub-envs different options
@@ -66,7 +79,7 @@ class TrackingVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         if self._rngs is None or self._actions is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        core = self._core
+        core = self.core
         core.step(self._actions)
         rewards = core.reward.astype(np.float32)
         terminated = core.flags[:, 0].copy()
@@ -84,7 +97,7 @@ class TrackingVecEnv(VecEnv):
         return core.obs.copy(), rewards, dones, infos
 
     def _info_dicts(self) -> list[dict[str, Any]]:
-        return [info_dict(values) for values in self._core.out.tolist()]
+        return [info_dict(values) for values in self.core.out.tolist()]
 
     def close(self) -> None:
         pass
@@ -98,7 +111,7 @@ class TrackingVecEnv(VecEnv):
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         if attr_name == "params":
-            return [self._core.env_params[i] for i in self._indices(indices)]
+            return [self.core.env_params[i] for i in self._indices(indices)]
         value = getattr(self, attr_name)
         return [value for _ in self._indices(indices)]
 

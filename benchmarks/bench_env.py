@@ -143,7 +143,7 @@ env = gym.make(sys.argv[1])
 env.reset(seed=0)
 env.step(env.action_space.sample())
 elapsed = time.perf_counter() - t0
-core = getattr(env.unwrapped, "_core", None)
+core = getattr(env.unwrapped, "core", None)
 print(json.dumps({"s": elapsed, "kernels": core.kernels.origin if core else None, "numba": "numba" in sys.modules}))
 """
 

@@ -102,20 +102,29 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ours = measure(lambda: TrackingVecEnv(args.n_envs, full_info=False, scenario="random_road", randomize=True), args)
     pend = measure(lambda: make_vec_env(lambda: gym.make("Pendulum-v1"), n_envs=args.n_envs, seed=0), args)
     ratio = ours["env_steps_per_s"] / pend["env_steps_per_s"]
-    print(f"PPO n_envs={args.n_envs} n_steps={args.n_steps} batch={args.batch_size} epochs={args.epochs}, "
-          f"{args.rollouts} rollouts of {args.n_envs * args.n_steps} transitions\n")
-    print("| env | env-steps/s | wall [s] | env step [s] | policy + buffer [s] | update [s] |")
-    print("|---|---|---|---|---|---|")
-    for name, r in (("agv_env RandomRoad (TrackingVecEnv)", ours), ("Pendulum-v1 (make_vec_env)", pend)):
-        print(f"| {name} | {r['env_steps_per_s']:,.0f} | {r['wall_s']:.2f} | {r['env_s']:.2f} | "
-              f"{r['policy_and_buffer_s']:.2f} | {r['update_s']:.2f} |")
-    print(f"\nratio {ratio:.2f}x (target >= 1.2x: {'yes' if ratio >= 1.2 else 'NO'})")
     result = {"args": vars(args), "agv_env": ours, "pendulum": pend, "ratio": ratio, "met": ratio >= 1.2,
               "cpus": os.cpu_count()}
+    print(render_table(result))
     path = Path(args.out) / "bench_train.json"
     write_json_atomic(path, result)
     print(f"wrote {path}")
     return result
+
+
+def render_table(result: dict[str, Any]) -> str:
+    """Both envs' training throughput, the split of an iteration, and the ratio."""
+    a = result["args"]
+    lines = [f"PPO n_envs={a['n_envs']} n_steps={a['n_steps']} batch={a['batch_size']} epochs={a['epochs']}, "
+             f"{a['rollouts']} rollouts of {a['n_envs'] * a['n_steps']} transitions", "",
+             "| env | env-steps/s | wall [s] | env step [s] | policy + buffer [s] | update [s] |",
+             "|---|---|---|---|---|---|"]
+    for name, r in (("agv_env RandomRoad (TrackingVecEnv)", result["agv_env"]),
+                    ("Pendulum-v1 (make_vec_env)", result["pendulum"])):
+        lines.append(f"| {name} | {r['env_steps_per_s']:,.0f} | {r['wall_s']:.2f} | {r['env_s']:.2f} | "
+                     f"{r['policy_and_buffer_s']:.2f} | {r['update_s']:.2f} |")
+    ratio = result["ratio"]
+    lines += ["", f"ratio {ratio:.2f}x (target >= 1.2x: {'yes' if ratio >= 1.2 else 'NO'})"]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

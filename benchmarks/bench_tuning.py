@@ -46,24 +46,30 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                          "optimizer": res["optimizer"], "start_seeds": res["cost"]["start_seeds"],
                          "on_bound": res["bounds"]["on_bound"], "met": res["wall_time_s"] <= TARGET_S})
             print(f"{controller} {method}: {res['wall_time_s']:.2f} s, cost {res['best_cost']:.4g}", flush=True)
-    print("\n| controller | method | pop x gens | wall time [s] | thesis [s] | speed-up | best ITAE | thesis ITAE "
-          f"| <= {TARGET_S:g} s |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        thesis = r["thesis_wall_time_s"]
-        up = f"{thesis / r['wall_time_s']:.0f}x" if thesis else "-"
-        print(f"| {r['controller']} | {r['method']} | {args.pop}x{args.gens} | {r['wall_time_s']:.2f} | "
-              f"{thesis if thesis else '-'} | {up} | {r['best_cost']:.4g} | {r['thesis_cost'] or '-'} "
-              f"| {'yes' if r['met'] else 'NO'} |")
-    print("\noptimizer settings:")
-    for method in ("ga", "pso"):
-        settings = next(r["optimizer"] for r in rows if r["method"] == method)
-        print(f"- {method}: " + "; ".join(f"{k} = {v}" for k, v in settings.items()))
+    result = {"pop": args.pop, "gens": args.gens, "seed": args.seed, "cpus": os.cpu_count(), "rows": rows}
+    print("\n" + render_table(result))
     path = Path(args.out) / "bench_tuning.json"
-    write_json_atomic(path, {"pop": args.pop, "gens": args.gens, "seed": args.seed, "cpus": os.cpu_count(),
-                             "rows": rows})
+    write_json_atomic(path, result)
     print(f"wrote {path}")
     return rows
+
+
+def render_table(result: dict[str, Any]) -> str:
+    """The wall time and best cost of each search beside the thesis's, then every optimizer setting."""
+    lines = ["| controller | method | pop x gens | wall time [s] | thesis [s] | speed-up | best ITAE | thesis ITAE "
+             f"| <= {TARGET_S:g} s |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in result["rows"]:
+        thesis = r["thesis_wall_time_s"]
+        up = f"{thesis / r['wall_time_s']:.0f}x" if thesis else "-"
+        lines.append(f"| {r['controller']} | {r['method']} | {result['pop']}x{result['gens']} | "
+                     f"{r['wall_time_s']:.2f} | {thesis if thesis else '-'} | {up} | {r['best_cost']:.4g} | "
+                     f"{r['thesis_cost'] or '-'} | {'yes' if r['met'] else 'NO'} |")
+    lines += ["", "optimizer settings:"]
+    for method in ("ga", "pso"):
+        settings = next((r["optimizer"] for r in result["rows"] if r["method"] == method), None)
+        if settings:
+            lines.append(f"- {method}: " + "; ".join(f"{k} = {v}" for k, v in settings.items()))
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

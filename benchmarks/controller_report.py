@@ -17,13 +17,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-import agv_env  # noqa: F401
+import agv_env
 from agv_env.evaluation import episode_table, rollout
 from agv_env.files import write_json_atomic, write_text_atomic
 from controllers import CONTROLLERS, STSMC
 from controllers.base import ScriptedController
 
-SCENARIOS = ("sine_heading", "constant_heading", "circle", "double_lane_change", "figure_eight")
+SCENARIOS = agv_env.NAMED_SCENARIOS
 PARAMS = ("thesis", "thesis_perturbed")
 
 
@@ -45,7 +45,7 @@ def chattering(horizon: float) -> dict[str, float]:
                        max_episode_steps=10**9)
         obs, _ = env.reset(seed=0)
         dem = []
-        for k in range(env.unwrapped._core.horizon_steps):
+        for k in range(env.unwrapped.core.horizon_steps):
             a, _ = ctrl.predict(obs, episode_start=np.array([k == 0]))
             dem.append(ctrl.last_demands[0, 0])
             obs, *_ = env.step(a)

@@ -1,9 +1,9 @@
 """Rendered frames for README: one env frame per scenario named on the command line.
 
-    python benchmarks/render_frames.py     # docs/random_road.png (a frame) and docs/random_roads.png
-    python benchmarks/render_frames.py --scenario circle --steps 300 --out docs
+    python benchmarks/render_frames.py     # docs/img/random_road.png (a frame) and docs/img/random_roads.png
+    python benchmarks/render_frames.py --scenario circle --steps 300 --out docs/img
     python benchmarks/render_frames.py --scenario agv_env/Highway-v0 agv_env/Racetrack-v0 \
-        agv_env/HighwayLaneKeeping-v0 --steps 600     # highway-env's viewer: docs/Highway-v0.png, ...
+        agv_env/HighwayLaneKeeping-v0 --steps 600     # highway-env's viewer: docs/img/Highway-v0.png, ...
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--scenario", nargs="+", default=["random_road"])
     ap.add_argument("--steps", type=int, default=900, help="control steps before the frame")
     ap.add_argument("--seed", type=int, default=3)
-    ap.add_argument("--out", default="docs")
+    ap.add_argument("--out", default="docs/img")
     args = ap.parse_args(argv)
     import matplotlib
 

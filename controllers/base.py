@@ -111,7 +111,7 @@ class ScriptedController:
         """The presets of this controller: name -> record (gains, cost, command, seed...): the
         shipped ones, then those of ``presets_dir`` (default: :func:`user_presets_dir`, if it has
         a file for this controller), which may add names but never replace a shipped one."""
-        shipped = Path(str(resources.files("controllers").joinpath("presets", cls.PRESET_FILE)))
+        shipped = Path(str(resources.files("controllers").joinpath("presets").joinpath(cls.PRESET_FILE)))
         table: dict[str, dict[str, Any]] = json.loads(shipped.read_text())
         user = (Path(presets_dir) if presets_dir is not None else user_presets_dir()) / cls.PRESET_FILE
         if user.is_file():

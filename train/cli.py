@@ -1,174 +1,48 @@
-"""The ``agv`` command line.
+"""The ``agv`` command line: one verb per module of :mod:`train`, each with ``add_arguments(parser)``
+and ``main(namespace, argv)``; the module's docstring is the verb's ``--help`` description.
 
-    agv tune --controller stsmc --method pso --pop 20 --gens 20 --seed 0 --out gains.json
-    agv tune ... --save-preset mine                 # stored in the user preset folder
-    agv tune ... --save-preset mine --presets-dir DIR
-    agv train --scenario random_road circle --total-timesteps 2000000 --seed 0
-    agv train --resume runs/<run>
+    agv tune --controller stsmc --method pso --out gains.json     # train.tune
+    agv train --config train/configs/voltage.json                 # train.ppo
+    agv bench                                                     # train.bench
+    agv reproduce                                                 # train.reproduce
+    agv play --controller ppo --scenario circle --video c.gif     # train.play
+    agv export RUN_DIR DEST                                       # train.export
+    agv kernels                                                   # train.kernels
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import json
-import shlex
 import sys
-from pathlib import Path
-from typing import Any
 
-from agv_env.files import write_json_atomic
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 2:
-        raise argparse.ArgumentTypeError(f"must be >= 2, got {value}")
-    return value
-
-
-def _seed_list(text: str) -> list[int]:
-    try:
-        seeds = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
-    if not seeds:
-        raise argparse.ArgumentTypeError("give at least one seed")
-    return seeds
-
-
-# commands whose module gives the description (its docstring), add_arguments(parser) and main(ns, argv)
-SUBCOMMANDS = {
+#: verb -> (its module, the one-line summary of ``agv --help``)
+VERBS: dict[str, tuple[str, str]] = {
+    "tune": ("train.tune", "tune a scripted controller by GA or PSO (thesis ITAE, Table 4.3 bounds)"),
     "train": ("train.ppo", "train PPO (stable-baselines3) on the envs, with checkpoints and --resume"),
     "bench": ("train.bench", "the benchmark: every controller on every scenario, with rliable statistics"),
     "reproduce": ("train.reproduce", "the thesis's Tables 4.4 and 4.5 beside the project's figures"),
     "play": ("train.play", "render a controller driving a scenario to a video (or a window)"),
+    "export": ("train.export", "copy a finished run's policy files (to ship it, e.g. into train/policies/voltage)"),
+    "kernels": ("train.kernels", "say which compiled kernels the envs run, and why"),
 }
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from agv_env import ACTION_MODES
-    from agv_env.params import VehicleParams
-    from controllers import CONTROLLERS
-    from controllers.base import user_presets_dir
-    from controllers.tuning import METHODS, START_SEEDS
-
     parser = argparse.ArgumentParser(prog="agv", description="agv-env command line")
     sub = parser.add_subparsers(dest="command", required=True)
-    tune = sub.add_parser("tune", help="tune a scripted controller by GA or PSO (thesis ITAE, Table 4.3 bounds)")
-    tune.add_argument("--controller", choices=list(CONTROLLERS), required=True, help="the law to tune")
-    tune.add_argument("--method", choices=list(METHODS), required=True,
-                      help="ga: elitist real-coded GA; pso: standard constriction PSO (Clerc and Kennedy 2002); "
-                           "pso-adaptive: pymoo's adaptive PSO")
-    tune.add_argument("--pop", type=_positive_int, default=20, help="population size (thesis: 20)")
-    tune.add_argument("--gens", type=_positive_int, default=20, help="generations, the first included (thesis: 20)")
-    tune.add_argument("--seed", type=int, default=0, help="optimizer seed")
-    tune.add_argument("--scenario", nargs="+", default=["sine_heading"],
-                      help="tuning scenario(s) (default: thesis Test Case 1); the cost is the mean over them")
-    tune.add_argument("--action-mode", default="voltage", choices=list(ACTION_MODES), help="env action mode")
-    tune.add_argument("--seeds", type=_seed_list, default=list(START_SEEDS),
-                      help="comma-separated reset seeds of the starts every candidate is scored from (each draws "
-                           "the env's default initial noise); the cost is the mean ITAE over them")
-    tune.add_argument("--param-sets", nargs="+", choices=list(VehicleParams.PRESETS), default=["thesis"],
-                      help="vehicle parameter sets every candidate is scored on")
-    tune.add_argument("--lateral-gain", type=float, default=1.0, help="lateral guidance k_lat [1/s]; 0 = thesis")
-    tune.add_argument("--shared-gains", action="store_true",
-                      help="fopid/pid: the thesis's one gain set for both channels (default: one set per channel)")
-    tune.add_argument("--out", required=True, help="JSON file for gains, cost history, wall time, command, seed")
-    tune.add_argument("--save-preset", metavar="NAME",
-                      help="also store the result as preset NAME in --presets-dir (loadable by from_preset)")
-    tune.add_argument("--presets-dir", default=None,
-                      help=f"folder of user presets (default: $AGV_PRESETS_DIR or {user_presets_dir()}); never "
-                           "the installed package")
-    tune.add_argument("--quiet", action="store_true", help="no per-generation progress")
-    for name, (module, summary) in SUBCOMMANDS.items():
+    for name, (module, summary) in VERBS.items():
         mod = importlib.import_module(module)
         cmd = sub.add_parser(name, help=summary, description=mod.__doc__,
                              formatter_class=argparse.RawDescriptionHelpFormatter)
         mod.add_arguments(cmd)
-    export = sub.add_parser("export", help="copy a finished run's policy files (to ship it, e.g. into "
-                            "train/policies/voltage)")
-    export.add_argument("run_dir", help="a finished agv train run folder")
-    export.add_argument("dest", help="folder to copy model.zip, vecnormalize.pkl, args.json, training.json and "
-                        "curve.png to")
     return parser
-
-
-def cmd_tune(args: argparse.Namespace, argv: list[str]) -> int:
-    from controllers.tuning import tune
-
-    def progress(rec: dict[str, Any]) -> None:
-        if not args.quiet:
-            print(f"gen {rec['gen']:3d}/{args.gens}  best {rec['best']:.6g}  mean {rec['mean']:.6g}  "
-                  f"best so far {rec['best_so_far']:.6g}  ({rec['elapsed_s']:.2f} s)", flush=True)
-
-    options = {"action_mode": args.action_mode, "lateral_gain": args.lateral_gain}
-    try:
-        result = tune(args.controller, args.method, pop=args.pop, gens=args.gens, seed=args.seed,
-                      controller_options=options, progress=progress, shared_gains=args.shared_gains,
-                      seeds=args.seeds, param_sets=args.param_sets,
-                      scenario=args.scenario[0] if len(args.scenario) == 1 else args.scenario)
-    except ValueError as exc:
-        print(f"agv tune: error: {exc}", file=sys.stderr)
-        return 2
-    result["command"] = shlex.join(["agv", *argv])
-    write_json_atomic(args.out, result)
-    gains = ", ".join(f"{k}={v:.6g}" for k, v in result["gains"].items())
-    print(f"best cost {result['best_cost']:.6g} with {gains}; {result['evaluations']} evaluations in "
-          f"{result['wall_time_s']:.2f} s -> {args.out}")
-    if args.save_preset:
-        save_preset(args.controller, args.save_preset, result, args.presets_dir)
-    return 0
-
-
-def save_preset(controller: str, name: str, result: dict[str, Any], presets_dir: str | Path | None = None) -> Path:
-    """Store a tuning result as preset ``name`` in ``presets_dir`` (default: the user preset
-    folder), never in the installed package unless that folder is named explicitly."""
-    from controllers import CONTROLLERS
-    from controllers.base import user_presets_dir
-
-    folder = Path(presets_dir) if presets_dir is not None else user_presets_dir()
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / CONTROLLERS[controller].PRESET_FILE
-    table = json.loads(path.read_text()) if path.exists() else {}
-    table[name] = {
-        "gains": result["gains"],
-        "options": result["controller_options"],
-        "source": "agv tune",
-        "command": result["command"],
-        "seed": result["seed"],
-        "cost": result["best_cost"],
-        "optimizer": result["optimizer"],
-        "cost_definition": result["cost"],
-        "on_bound": result["bounds"]["on_bound"],
-        "wall_time_s": round(result["wall_time_s"], 3),
-        "env": result["env"],
-    }
-    write_json_atomic(path, table)
-    print(f"saved preset {name!r} in {path}")
-    return path
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
-    if args.command == "tune":
-        return cmd_tune(args, argv)
-    if args.command in SUBCOMMANDS:
-        return int(importlib.import_module(SUBCOMMANDS[args.command][0]).main(args, argv))
-    if args.command == "export":
-        from train.ppo import export_policy
-
-        try:
-            print(f"exported -> {export_policy(args.run_dir, args.dest)}")
-        except ValueError as exc:
-            print(f"agv export: error: {exc}", file=sys.stderr)
-            return 2
-        return 0
-    return 2  # pragma: no cover - argparse rejects unknown commands
+    return int(importlib.import_module(VERBS[args.command][0]).main(args, argv))
 
 
 if __name__ == "__main__":

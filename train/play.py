@@ -28,14 +28,14 @@ def frames(controller: str, scenario: str, params: str = "thesis", seed: int = 0
            horizon: float = 20.0, fps: float = 25.0, human: bool = False, ppo: str | None = None) -> list[np.ndarray]:
     """Run one episode; the overlaid frames at ``fps`` (none with ``human``: a window instead)."""
 
-    import agv_env  # noqa: F401 - registers the ids
     from agv_env.evaluation import make_env
-    from train.bench import env_kwargs, make_controller
+    from train.bench import episode_env
+    from train.registry import make_controller
 
     policy = make_controller(controller, mode, ppo)
-    kwargs = env_kwargs(scenario, params, mode, horizon, seed)
+    kwargs = episode_env(scenario, params, mode, horizon, seed)
     env = make_env(kwargs.pop("scenario"), render_mode="human" if human else "rgb_array", **kwargs)
-    every = max(1, round(env.unwrapped.config["control_frequency"] / fps))  # type: ignore[attr-defined]
+    every = max(1, round(env.unwrapped.config["control_frequency"] / fps))
     obs, info = env.reset(seed=seed)
     out: list[np.ndarray] = []
     start = np.array([True])
@@ -99,7 +99,8 @@ def write_video(images: list[np.ndarray], path: str | Path, fps: float) -> Path:
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
-    from train.bench import CONTROLLER_NAMES, PARAM_SETS
+    from train.bench import PARAM_SETS
+    from train.registry import CONTROLLER_NAMES
 
     ap.add_argument("--controller", required=True, choices=CONTROLLER_NAMES, metavar="NAME",
                     help=f"one of {', '.join(CONTROLLER_NAMES)}")
@@ -117,11 +118,10 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
 
 
 def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
-    from agv_env import HIGHWAY_IDS, SCENARIO_NAMES
+    from agv_env import resolve_env
 
     try:
-        if ns.scenario not in SCENARIO_NAMES and ns.scenario not in HIGHWAY_IDS:
-            raise ValueError(f"unknown scenario {ns.scenario!r}; valid: {', '.join((*SCENARIO_NAMES, *HIGHWAY_IDS))}")
+        resolve_env(ns.scenario)
         if ns.video and Path(ns.video).suffix not in VIDEO_SUFFIXES:
             raise ValueError(f"--video must end in {' or '.join(VIDEO_SUFFIXES)}, got {ns.video!r}")
         if not (np.isfinite(ns.fps) and ns.fps > 0):

@@ -16,75 +16,70 @@ its last checkpoint and loses at most one checkpoint interval.
 from __future__ import annotations
 
 import argparse
-import ast
-import base64
+import copy
 import dataclasses
-import inspect
-import itertools
 import json
-import pickle
-import random
-import shutil
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from agv_env import ACTION_MODES, make_config, resolve_env
+from agv_env.files import write_json_atomic
+from agv_env.validation import choice, integer
+from train.checkpoints import latest_checkpoint, restore_rng_state, save_checkpoint, save_model
+from train.plots import plot_curve
 
-from agv_env.files import atomic_path, write_json_atomic
+
+def arg(default: Any, help: str) -> Any:
+    """A :class:`TrainArgs` field: its default and the ``--help`` of its flag (field metadata, so
+    the help works from an installed wheel too)."""
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: copy.deepcopy(default), metadata={"help": help})
+    return field(default=default, metadata={"help": help})
 
 
 @dataclass
 class TrainArgs:
-    scenario: list[str] = field(default_factory=lambda: ["random_road"])
-    """scenario name(s); a list makes every reset draw one (never train on an evaluation scenario alone)"""
-    action_mode: str = "voltage"
-    """action mode of the env: voltage, setpoint or ideal"""
-    randomize: bool = True
-    """domain randomization of the vehicle at every reset (mass, yaw inertia, cornering stiffness)"""
-    horizon: float = 20.0
-    """episode length [s]"""
-    env_options: dict[str, Any] = field(default_factory=dict)
-    """more env keyword arguments (JSON on the command line), e.g. scenario_weights, scenario_options,
-    initial_noise, reward_weights, params"""
-    total_timesteps: int = 1_000_000
-    """env steps to train for, all sub-envs together"""
-    n_envs: int = 64
-    """sub-envs of the batched SB3 VecEnv"""
-    seed: int = 0
-    """seed of everything: Python, numpy, torch and the envs"""
-    learning_rate: float = 3e-4
-    """Adam step size (at the start, with lr_schedule linear)"""
-    lr_schedule: str = "linear"
-    """constant, or linear: decays to 0 at total_timesteps (keeps the late updates from undoing the policy)"""
-    n_steps: int = 128
-    """steps per sub-env per rollout (a rollout is n_steps * n_envs transitions)"""
-    batch_size: int = 2048
-    """minibatch size of the PPO update"""
-    n_epochs: int = 10
-    """passes over each rollout"""
-    gamma: float = 0.99
-    """discount factor"""
-    gae_lambda: float = 0.95
-    """GAE lambda"""
-    clip_range: float = 0.2
-    """PPO clipping parameter"""
-    ent_coef: float = 0.0
-    """entropy bonus coefficient"""
-    net_arch: list[int] = field(default_factory=lambda: [64, 64])
-    """hidden layers of the policy and value networks"""
-    checkpoint_every: int = 100_000
-    """checkpoint interval [env steps]; at most this much is lost on an interruption"""
-    eval_every: int = 100_000
-    """evaluation interval [env steps] on held-aside roads (seeds the training never uses)"""
-    eval_episodes: int = 16
-    """episodes per evaluation"""
-    out: str = "runs"
-    """folder the run folder is created in"""
-    progress_bar: bool = True
-    """show a progress bar (tqdm / rich)"""
+    """Everything a run is: one flag per field (``agv train --help``), or a JSON file of them."""
+
+    scenario: list[str] = arg(
+        ["random_road"],
+        "scenario name(s); a list makes every reset draw one (never train on an evaluation scenario alone)")
+    action_mode: str = arg("voltage", "action mode of the env: voltage, setpoint or ideal")
+    randomize: bool = arg(
+        True,
+        "domain randomization of the vehicle at every reset (mass, yaw inertia, cornering stiffness)")
+    horizon: float = arg(20.0, "episode length [s]")
+    env_options: dict[str, Any] = arg(
+        {},
+        "more env keyword arguments (JSON on the command line), e.g. scenario_weights, scenario_options, "
+        "initial_noise, reward_weights, params")
+    total_timesteps: int = arg(1_000_000, "env steps to train for, all sub-envs together")
+    n_envs: int = arg(64, "sub-envs of the batched SB3 VecEnv")
+    seed: int = arg(0, "seed of everything: Python, numpy, torch and the envs")
+    learning_rate: float = arg(3e-4, "Adam step size (at the start, with lr_schedule linear)")
+    lr_schedule: str = arg(
+        "linear",
+        "constant, or linear: decays to 0 at total_timesteps (keeps the late updates from undoing the policy)")
+    n_steps: int = arg(128, "steps per sub-env per rollout (a rollout is n_steps * n_envs transitions)")
+    batch_size: int = arg(2048, "minibatch size of the PPO update")
+    n_epochs: int = arg(10, "passes over each rollout")
+    gamma: float = arg(0.99, "discount factor")
+    gae_lambda: float = arg(0.95, "GAE lambda")
+    clip_range: float = arg(0.2, "PPO clipping parameter")
+    ent_coef: float = arg(0.0, "entropy bonus coefficient")
+    net_arch: list[int] = arg([64, 64], "hidden layers of the policy and value networks")
+    checkpoint_every: int = arg(
+        100_000,
+        "checkpoint interval [env steps]; at most this much is lost on an interruption")
+    eval_every: int = arg(
+        100_000,
+        "evaluation interval [env steps] on held-aside roads (seeds the training never uses)")
+    eval_episodes: int = arg(16, "episodes per evaluation")
+    out: str = arg("runs", "folder the run folder is created in")
+    progress_bar: bool = arg(True, "show a progress bar (tqdm / rich)")
 
 
 LR_SCHEDULES = ("constant", "linear")
@@ -100,37 +95,24 @@ class LinearSchedule:
         return self.start * progress_remaining
 
 
-KEEP_CHECKPOINTS = 2  # the newest ones; older checkpoints are deleted
 EVAL_SEED = 1_000_000  # held-aside roads: training sub-envs are seeded from seed .. seed + n_envs - 1
 
 
-def _field_docs(cls: type) -> dict[str, str]:
-    """The docstring under each field of a dataclass (the ``--help`` of its flag)."""
-    tree = ast.parse(inspect.getsource(cls))
-    body = tree.body[0].body  # type: ignore[attr-defined]
-    docs = {}
-    for node, nxt in itertools.pairwise(body):
-        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(nxt, ast.Expr) \
-                and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
-            docs[node.target.id] = nxt.value.value
-    return docs
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """One flag per :class:`TrainArgs` field, its docstring the help; plus --config and --resume."""
-    docs = _field_docs(TrainArgs)
+    """One flag per :class:`TrainArgs` field, its metadata the help; plus --config and --resume."""
     for f in dataclasses.fields(TrainArgs):
         flag = "--" + f.name.replace("_", "-")
         default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        text = f"{f.metadata['help']} (default: {default})"
         if isinstance(default, dict):
-            parser.add_argument(flag, type=json.loads, default=None, help=f"{docs[f.name]} (default: {default})")
+            parser.add_argument(flag, type=json.loads, default=None, help=text)
         elif isinstance(default, bool):
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=docs[f.name])
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=f.metadata["help"])
         elif isinstance(default, list):
             kind = type(default[0]) if default else str
-            parser.add_argument(flag, nargs="+", type=kind, default=None, help=f"{docs[f.name]} (default: {default})")
+            parser.add_argument(flag, nargs="+", type=kind, default=None, help=text)
         else:
-            parser.add_argument(flag, type=type(default), default=None, help=f"{docs[f.name]} (default: {default})")
+            parser.add_argument(flag, type=type(default), default=None, help=text)
     parser.add_argument("--config", help="JSON file of TrainArgs fields; flags given as well override it")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its last checkpoint")
 
@@ -157,24 +139,13 @@ def args_from_namespace(ns: argparse.Namespace) -> TrainArgs:
 
 
 def validate(args: TrainArgs) -> None:
-    from agv_env import ACTION_MODES, SCENARIO_NAMES
-
-    if args.lr_schedule not in LR_SCHEDULES:
-        raise ValueError(f"unknown lr_schedule {args.lr_schedule!r}; valid choices: {', '.join(LR_SCHEDULES)}")
-    if args.action_mode not in ACTION_MODES:
-        raise ValueError(f"unknown action_mode {args.action_mode!r}; valid choices: {', '.join(ACTION_MODES)}")
-    from agv_env import HIGHWAY_IDS
-
-    for name in args.scenario:
-        if name not in SCENARIO_NAMES and name not in HIGHWAY_IDS:
-            raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIO_NAMES)} or one "
-                             f"highway-env id: {', '.join(HIGHWAY_IDS)}")
-    if highway_id(args) is None and any(name in HIGHWAY_IDS for name in args.scenario):
-        raise ValueError(f"a highway-env id trains alone, not in a list: {args.scenario}")
+    """Every field, and the env they describe (a bad key or value raises ValueError naming it)."""
+    choice("lr_schedule", args.lr_schedule, LR_SCHEDULES)
+    choice("action_mode", args.action_mode, ACTION_MODES)
+    resolve_env(run_scenario(args))
     for name in ("total_timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "checkpoint_every", "eval_every",
                  "eval_episodes"):
-        if int(getattr(args, name)) < 1:
-            raise ValueError(f"{name} must be >= 1, got {getattr(args, name)}")
+        integer(name, getattr(args, name), 1)
     if args.batch_size > args.n_steps * args.n_envs:
         raise ValueError(f"batch_size ({args.batch_size}) must be <= n_steps * n_envs ({args.n_steps * args.n_envs})")
     if not isinstance(args.env_options, dict):
@@ -182,128 +153,52 @@ def validate(args: TrainArgs) -> None:
     taken = sorted(set(args.env_options) & set(OWN_ENV_KEYS))
     if taken:
         raise ValueError(f"env_options may not set {taken}: they have their own fields ({', '.join(OWN_ENV_KEYS)})")
-    kwargs = env_kwargs(args)  # a bad key or value raises ValueError naming it
-    if highway_id(args) is None:
-        from agv_env import make_config
-
-        make_config(kwargs)
-    else:
+    kwargs = run_env_kwargs(args)
+    env = resolve_env(kwargs.pop("scenario"))
+    if env.highway:
         import gymnasium as gym
 
-        gym.make(kwargs.pop("scenario"), **kwargs).close()
+        gym.make(env.env_id, **kwargs).close()
+    else:
+        make_config({**env.kwargs, **kwargs})
 
 
 OWN_ENV_KEYS = ("scenario", "action_mode", "randomize", "horizon")
 
 
-def env_kwargs(args: TrainArgs) -> dict[str, Any]:
-    """The env keyword arguments of a run (training and evaluation envs alike)."""
-    scenario: Any = args.scenario[0] if len(args.scenario) == 1 else list(args.scenario)
-    return {"scenario": scenario, "action_mode": args.action_mode, "randomize": True if args.randomize else None,
-            "horizon": args.horizon, **args.env_options}
+def run_scenario(args: TrainArgs) -> str | list[str]:
+    """The scenario of a run: its one name or highway-env id, or the list each reset draws from."""
+    return args.scenario[0] if len(args.scenario) == 1 else list(args.scenario)
 
 
-def highway_id(args: TrainArgs) -> str | None:
-    """The highway-env id a run trains on (its only scenario), or None."""
-    from agv_env import HIGHWAY_IDS
-
-    return args.scenario[0] if len(args.scenario) == 1 and args.scenario[0] in HIGHWAY_IDS else None
+def run_env_kwargs(args: TrainArgs) -> dict[str, Any]:
+    """The env keyword arguments of a run (training and evaluation envs alike), ``scenario``
+    included (:func:`agv_env.resolve_env` says which env it is)."""
+    return {"scenario": run_scenario(args), "action_mode": args.action_mode,
+            "randomize": True if args.randomize else None, "horizon": args.horizon, **args.env_options}
 
 
 def run_vec_env(args: TrainArgs, n: int) -> Any:
     """The SB3 VecEnv of a run: the batched adapter over the core, or for a highway-env id SB3's
     DummyVecEnv of its single envs."""
-    hid = highway_id(args)
-    if hid is None:
+    kwargs = run_env_kwargs(args)
+    env = resolve_env(kwargs.pop("scenario"))
+    if not env.highway:
         from agv_env.sb3 import TrackingVecEnv
 
-        return TrackingVecEnv(n, full_info=False, **env_kwargs(args))
+        return TrackingVecEnv(n, full_info=False, **env.kwargs, **kwargs)
     import gymnasium as gym
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    kwargs = env_kwargs(args)
-    kwargs.pop("scenario")
-
     def one() -> Any:
-        return gym.make(hid, **kwargs)
+        return gym.make(env.env_id, **kwargs)
 
     return DummyVecEnv([one] * n)
-
-
-def _env_rngs(venv: Any) -> list[np.random.Generator]:
-    """The generators of the sub-envs of a run's (normalized) VecEnv."""
-    inner = venv.venv
-    if hasattr(inner, "_rngs"):
-        return list(inner._rngs or [])
-    return [e.unwrapped.np_random for e in inner.envs]
 
 
 def run_name(args: TrainArgs) -> str:
     name = "+".join(s.replace("/", "-") for s in args.scenario)
     return f"{name}__{args.action_mode}__s{args.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
-
-
-# --- checkpoints ------------------------------------------------------------------------------
-def _rng_state(venv: Any) -> dict[str, Any]:
-    import torch
-
-    return {"python": base64.b64encode(pickle.dumps(random.getstate())).decode(),
-            # the legacy global state is what SB3's set_random_seed seeds, so it is what to keep
-            "numpy": base64.b64encode(pickle.dumps(np.random.get_state())).decode(),  # noqa: NPY002
-            "torch": base64.b64encode(torch.get_rng_state().numpy().tobytes()).decode(),
-            "envs": [g.bit_generator.state for g in _env_rngs(venv)]}
-
-
-def _restore_rng_state(state: dict[str, Any], venv: Any) -> None:
-    import torch
-
-    random.setstate(pickle.loads(base64.b64decode(state["python"])))
-    np.random.set_state(pickle.loads(base64.b64decode(state["numpy"])))  # noqa: NPY002
-    torch.set_rng_state(torch.from_numpy(np.frombuffer(base64.b64decode(state["torch"]), dtype=np.uint8).copy()))
-    if state["envs"]:
-        rngs = [np.random.default_rng() for _ in state["envs"]]
-        for g, s in zip(rngs, state["envs"]):
-            g.bit_generator.state = s
-        inner = venv.venv
-        if hasattr(inner, "_rngs"):
-            inner._rngs = rngs
-        else:
-            for e, g in zip(inner.envs, rngs):
-                e.unwrapped.np_random = g
-
-
-def save_checkpoint(run_dir: Path, model: Any, wall_s: float = 0.0) -> Path:
-    """Model (with its optimizer), VecNormalize statistics, timestep count, training wall time so
-    far [s] and RNG states, each file written atomically; ``state.json`` last, then
-    ``latest.json`` points at it."""
-    steps = int(model.num_timesteps)
-    folder = run_dir / "checkpoints" / f"{steps:012d}"
-    folder.mkdir(parents=True, exist_ok=True)
-    _save(folder, model)
-    venv = model.get_env()
-    write_json_atomic(folder / "state.json", {"num_timesteps": steps, "wall_s": wall_s, "rng": _rng_state(venv)})
-    write_json_atomic(run_dir / "latest.json", {"checkpoint": folder.name, "num_timesteps": steps})
-    for old in sorted((run_dir / "checkpoints").iterdir())[:-KEEP_CHECKPOINTS]:  # only after latest.json moved on
-        shutil.rmtree(old, ignore_errors=True)
-    return folder
-
-
-def _save(folder: Path, model: Any) -> None:
-    """``model.zip`` (policy and optimizer) and ``vecnormalize.pkl``, each written atomically."""
-    with atomic_path(folder / "model.zip") as tmp:  # the temporary keeps the .zip suffix SB3 wants
-        model.save(tmp)
-    with atomic_path(folder / "vecnormalize.pkl") as tmp:
-        model.get_env().save(str(tmp))
-
-
-def latest_checkpoint(run_dir: Path) -> Path | None:
-    """The newest complete checkpoint of a run (None if it has none)."""
-    try:
-        name = json.loads((run_dir / "latest.json").read_text())["checkpoint"]
-    except (OSError, ValueError, KeyError):
-        return None
-    folder = run_dir / "checkpoints" / name
-    return folder if (folder / "state.json").exists() else None
 
 
 def _callbacks(run_dir: Path, args: TrainArgs, eval_env: Any, clock: Any) -> list[Any]:
@@ -389,7 +284,7 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
         env = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
         model = PPO.load(ckpt / "model.zip", env=env, device="cpu", tensorboard_log=str(run_dir / "tb"))
         state = json.loads((ckpt / "state.json").read_text())
-        _restore_rng_state(state["rng"], env)
+        restore_rng_state(state["rng"], env)
         wall0 = float(state.get("wall_s", 0.0))
     start = time.perf_counter()
 
@@ -411,7 +306,7 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
             save_checkpoint(run_dir, model, clock())
             raise
     save_checkpoint(run_dir, model, clock())
-    _save(run_dir, model)
+    save_model(run_dir, model)
     write_json_atomic(run_dir / "training.json", training_record(args, model, clock(), ckpt is not None, command))
     plot_curve(run_dir)
     return run_dir
@@ -435,38 +330,6 @@ def training_record(args: TrainArgs, model: Any, wall_s: float, resumed: bool, c
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
 
-def plot_curve(run_dir: Path) -> Path | None:
-    """``curve.png``: the evaluation return and episode length on held-aside roads against
-    timesteps (from the evaluation callback's ``eval/evaluations.npz``); None without matplotlib
-    or evaluations."""
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return None
-    path = run_dir / "eval" / "evaluations.npz"
-    if not path.is_file():
-        return None
-    data = np.load(path)
-    steps, ret, length = data["timesteps"], data["results"], data["ep_lengths"]
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
-    ax1.plot(steps, ret.mean(axis=1), color="C0")
-    ax1.fill_between(steps, ret.min(axis=1), ret.max(axis=1), color="C0", alpha=0.2)
-    ax1.set_ylabel("evaluation return")
-    ax1.set_title(f"PPO on held-aside episodes ({ret.shape[1]} per point: mean, min-max)", fontsize=9)
-    ax2.plot(steps, length.mean(axis=1), color="C1")
-    ax2.set_ylabel("episode length [steps]")
-    ax2.set_xlabel("env steps")
-    fig.tight_layout()
-    out = run_dir / "curve.png"
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, dpi=90, format="png")
-    plt.close(fig)
-    return out
-
-
 def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     import shlex
 
@@ -486,101 +349,3 @@ def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     return 0
 
 
-# --- trained policies as predictors -------------------------------------------------------------
-class TrainedPolicy:
-    """A trained PPO policy with its observation normalization inside, behind the controllers'
-    ``predict`` protocol: raw env observations in, actions out, so every rollout code treats it
-    like STSMC (``agv_env.evaluation.rollout``, SB3's ``evaluate_policy``).
-
-    :param model: the SB3 model
-    :param normalization: the run's VecNormalize (its statistics; None: no normalization)
-    :param action_mode: the action mode it was trained for
-    """
-
-    def __init__(self, model: Any, normalization: Any, action_mode: str) -> None:
-        self.model = model
-        self.normalization = normalization
-        self.action_mode = action_mode
-
-    def normalize(self, observation: np.ndarray) -> np.ndarray:
-        """VecNormalize's own transform of raw observations.
-
-        A policy trained on the core envs' 19 fields reads the first 19 of a longer observation
-        (the highway ids' add ``gap`` and ``closing_speed`` after the same 19)."""
-        obs = np.asarray(observation, dtype=np.float32)
-        dim = int(self.model.observation_space.shape[0])
-        if obs.shape[-1] > dim:
-            obs = obs[..., :dim]
-        elif obs.shape[-1] < dim:
-            raise ValueError(f"this policy reads {dim} observation fields, got {obs.shape[-1]}")
-        return obs if self.normalization is None else self.normalization.normalize_obs(obs)
-
-    def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        """Actions for single ``(19,)`` or batched ``(n, 19)`` raw observations (longer ones: see
-        :meth:`normalize`)."""
-        obs = np.asarray(observation)
-        if not np.all(np.isfinite(obs)):
-            raise ValueError("observation contains non-finite values")
-        return self.model.predict(self.normalize(obs), state=state, episode_start=episode_start,
-                                  deterministic=deterministic)
-
-
-def load_policy(path: str | Path) -> TrainedPolicy:
-    """A :class:`TrainedPolicy` from a run folder (its final ``model.zip`` and
-    ``vecnormalize.pkl``) or from a folder holding those two files. Loads on CPU, no network.
-    Loading a model zip unpickles it: load only files you trust."""
-    from stable_baselines3 import PPO
-
-    folder = Path(path)
-    model_path, stats_path = folder / "model.zip", folder / "vecnormalize.pkl"
-    if not model_path.is_file():
-        raise ValueError(f"no model.zip in {str(folder)!r} (a run folder or a folder with model.zip and "
-                         "vecnormalize.pkl)")
-    model = PPO.load(model_path, device="cpu")
-    stats = None
-    if stats_path.is_file():
-        with open(stats_path, "rb") as fh:
-            stats = pickle.load(fh)  # VecNormalize pickles itself without its venv
-    mode = "voltage"
-    args_file = folder / "args.json"
-    if args_file.is_file():
-        mode = json.loads(args_file.read_text()).get("action_mode", mode)
-    return TrainedPolicy(model, stats, mode)
-
-
-POLICIES_DIR = Path(__file__).parent / "policies"
-SHIPPED_FILES = ("model.zip", "vecnormalize.pkl", "args.json", "training.json", "curve.png")
-
-
-def default_policy_modes() -> tuple[str, ...]:
-    """The action modes a default policy ships for."""
-    return tuple(sorted(p.name for p in POLICIES_DIR.iterdir() if (p / "model.zip").is_file())) \
-        if POLICIES_DIR.is_dir() else ()
-
-
-def load_default_policy(action_mode: str = "voltage") -> TrainedPolicy:
-    """The shipped PPO policy for ``action_mode`` (trained by ``agv train``; its command, seed,
-    wall time, machine and learning curve lie beside it in ``train/policies/<mode>/``), as a
-    predictor with the controllers' ``predict``. CPU only, no network.
-
-    :param action_mode: ``"voltage"`` or ``"setpoint"``
-    """
-    modes = default_policy_modes()
-    if action_mode not in modes:
-        raise ValueError(f"no default policy for action_mode {action_mode!r}; shipped: {', '.join(modes) or 'none'}")
-    return load_policy(POLICIES_DIR / action_mode)
-
-
-def export_policy(run_dir: str | Path, dest: str | Path) -> Path:
-    """Copy a finished run's :data:`SHIPPED_FILES` into ``dest`` (each atomically), e.g.
-    ``train/policies/voltage`` to ship it as the default policy of its mode."""
-    src, out = Path(run_dir), Path(dest)
-    missing = [f for f in SHIPPED_FILES if not (src / f).is_file()]
-    if missing:
-        raise ValueError(f"{str(src)!r} is not a finished run: missing {', '.join(missing)}")
-    out.mkdir(parents=True, exist_ok=True)
-    for name in SHIPPED_FILES:
-        with atomic_path(out / name) as tmp:
-            shutil.copyfile(src / name, tmp)
-    return out

@@ -30,8 +30,10 @@ from typing import Any
 
 import numpy as np
 
+from agv_env.evaluation import STEP_KEYS, heading_step
 from agv_env.files import atomic_folder
-from train.bench import STEP_KEYS, _plt, _save, check_out, finite_json, heading_step
+from train.outputs import check_out, finite_json
+from train.plots import pyplot, save
 
 THESIS_TABLE_44 = {  # Table 4.4: angle error, velocity error (metric undefined)
     "stsmc-ga": (0.0026, 0.0212), "stsmc-pso": (0.0006, 0.0007),
@@ -174,7 +176,7 @@ def markdown(res: dict[str, Any]) -> str:
 
 
 def plot(res: dict[str, Any], key: str, path: Path, title: str) -> None:
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
     for col, setting in enumerate(SETTINGS):
         for k, c in enumerate(CONTROLLERS):
@@ -194,7 +196,7 @@ def plot(res: dict[str, Any], key: str, path: Path, title: str) -> None:
         ax.grid(alpha=0.3)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    _save(fig, path)
+    save(fig, path)
 
 
 def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:

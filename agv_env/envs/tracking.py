@@ -13,7 +13,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from agv_env import layout as L
-from agv_env.core import TrackingCore, info_dict, make_config
+from agv_env.config import make_config
+from agv_env.core import TrackingCore, info_dict
 from agv_env.params import VehicleParams
 
 RENDER_MODES = ("human", "rgb_array")
@@ -49,7 +50,7 @@ class _CoreOwner:
                   kwargs: dict[str, Any]) -> None:
         _check_render_mode(render_mode, valid_modes)
         self.config = make_config(kwargs)
-        self._core = TrackingCore(num_envs, self.config)
+        self.core = TrackingCore(num_envs, self.config)
         self.params: VehicleParams = self.config["params"]
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(self.config["control_frequency"])}
@@ -61,16 +62,16 @@ class _CoreOwner:
     def reference(self) -> Any:
         """The :class:`agv_env.references.Reference` sub-env 0 tracks now (its ``table``: columns
         of :mod:`agv_env.layout` ``R_*`` on its time grid)."""
-        return self._core.reference
+        return self.core.reference
 
     @property
     def scenario(self) -> str:
         """The scenario sub-env 0 tracks now (one of ``config["scenarios"]``)."""
-        return self._core.scenario_of(0)
+        return self.core.scenario_of(0)
 
     def _record(self) -> None:
         """Remember sub-env 0's position and errors for the trail and the error strip."""
-        row = self._core.info[0]
+        row = self.core.info[0]
         self._trail.append((row[L.I_X], row[L.I_Y], row[L.I_HEADING_ERROR], row[L.I_SPEED_ERROR]))
 
     def _draw(self, mode: str) -> np.ndarray | None:
@@ -78,7 +79,7 @@ class _CoreOwner:
 
         if self._renderer is None:
             self._renderer = Renderer(self.params, mode, self.metadata["render_fps"])
-        return self._renderer.draw(self._core.S[0], self._trail, self._core.table(0))
+        return self._renderer.draw(self.core.S[0], self._trail, self.core.table(0))
 
     def _close_renderer(self) -> None:
         if self._renderer is not None:
@@ -172,7 +173,7 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     ``initial_noise``, ``preview_times``, ``reward_weights``, ``render_mode`` and the scenario's
     own options (e.g. ``amplitude``, ``radius``, ``speed``, ``points``). ``scenario`` may be a
     list of names: each reset then draws one (``scenario_weights``; options per name in
-    ``scenario_options={name: {...}}``). See :func:`agv_env.core.default_config` for every key
+    ``scenario_options={name: {...}}``). See :func:`agv_env.config.default_config` for every key
     with its unit. Unknown keys or values raise ``ValueError`` naming the valid choices.
 
     Episode length has one source: ``horizon`` [s] (``max_episode_steps`` may shorten it). The ids
@@ -206,12 +207,12 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         self._own_core(1, render_mode, RENDER_MODES, kwargs)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
-        self.observation_space = spaces.Box(self._core.obs_low, self._core.obs_high, dtype=np.float32)
+        self.observation_space = spaces.Box(self.core.obs_low, self.core.obs_high, dtype=np.float32)
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        core = self._core
+        core = self.core
         core.reset_rows([0], [self.np_random], options)
         self._trail = []
         if self.render_mode is not None:
@@ -223,7 +224,7 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
         return self._observation(), info
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
-        core = self._core
+        core = self.core
         core.step(action)
         values = core.out[0].tolist()
         info = info_dict(values)
@@ -236,10 +237,10 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
         return self._observation(), values[-1], terminated, truncated, info
 
     def _observation(self) -> np.ndarray:
-        obs = self._core.obs[0].copy()
+        obs = self.core.obs[0].copy()
         if self._noise is not None:
             obs = np.clip(obs + self.np_random.normal(0.0, self._noise).astype(np.float32),
-                          self._core.obs_low, self._core.obs_high)
+                          self.core.obs_low, self.core.obs_high)
         return obs
 
 
@@ -279,10 +280,10 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any) -> None:
         self._own_core(num_envs, render_mode, ("rgb_array",), kwargs)
-        self.num_envs = self._core.num_envs
+        self.num_envs = self.core.num_envs
         self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.single_observation_space = spaces.Box(self._core.obs_low, self._core.obs_high, dtype=np.float32)
+        self.single_observation_space = spaces.Box(self.core.obs_low, self.core.obs_high, dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._rngs: list[np.random.Generator] | None = None
         self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
@@ -292,7 +293,7 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
         self._rngs = batch_rngs(seed, self.num_envs, self._rngs)
-        self._core.reset_rows(np.arange(self.num_envs), self._rngs, options)
+        self.core.reset_rows(np.arange(self.num_envs), self._rngs, options)
         self._autoreset[:] = False
         self._trail = []
         return self._observations(), self._infos()
@@ -300,7 +301,7 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if self._rngs is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        core = self._core
+        core = self.core
         done = self._autoreset
         core.step(actions, done)
         if done.any():
@@ -321,14 +322,14 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
         return self._observations(), rewards, terminated, truncated, infos
 
     def _observations(self) -> np.ndarray:
-        obs = self._core.obs.copy()
+        obs = self.core.obs.copy()
         if self._noise is not None:
             obs += self.np_random.normal(0.0, self._noise, size=obs.shape).astype(np.float32)
-            np.clip(obs, self._core.obs_low, self._core.obs_high, out=obs)
+            np.clip(obs, self.core.obs_low, self.core.obs_high, out=obs)
         return obs
 
     def _infos(self) -> dict[str, Any]:
-        snap = self._core.out.copy()  # one contiguous copy; the fields are views into it
+        snap = self.core.out.copy()  # one contiguous copy; the fields are views into it
         infos: dict[str, Any] = {}
         for k, name in enumerate(L.INFO_FIELDS):
             infos[name] = snap[:, k]

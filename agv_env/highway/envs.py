@@ -11,7 +11,6 @@ simulation rate of the scenario by default), so the traffic costs what it costs 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any, ClassVar, SupportsFloat
 
@@ -23,9 +22,11 @@ from highway_env.envs.lane_keeping_env import LaneKeepingEnv
 from highway_env.envs.racetrack_env import ConnectedLaneRacetrackEnv
 
 from agv_env import layout as L
-from agv_env.core import TrackingCore, info_dict, make_config
+from agv_env.config import make_config
+from agv_env.core import TrackingCore, info_dict
 from agv_env.highway.lanes import centreline, speed_profile
 from agv_env.highway.vehicle import AGVSpaces, AGVVehicle
+from agv_env.validation import choice, integer, positive
 
 #: the observation fields the highway ids add after agv_env.OBS_FIELDS
 TRAFFIC_FIELDS: tuple[str, ...] = ("gap", "closing_speed")
@@ -58,7 +59,7 @@ class RoadTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
-        """The keys these envs add to :func:`agv_env.core.default_config` (or whose defaults they
+        """The keys these envs add to :func:`agv_env.config.default_config` (or whose defaults they
         change), with units; subclasses update them (highway-env's ``default_config`` pattern)."""
         return {
             "speed": 20.0,  # reference speed; the cap of the curvature profile [m/s]
@@ -74,12 +75,12 @@ class RoadTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; valid choices: None, human, rgb_array")
         extra = self.default_config()
-        self.config = cfg = make_config(kwargs, external=self.SCENARIO, defaults=extra)
-        _validate(cfg, extra, self.ROAD)
+        self.config = cfg = make_config(kwargs, external=self.SCENARIO, defaults=extra,
+                                        validate_extras=lambda c: _validate(c, extra, self.ROAD))
         self.render_mode = render_mode
-        self._core = TrackingCore(1, cfg)
+        self.core = TrackingCore(1, cfg)
         self.params = cfg["params"]
-        self.dt = self._core.dt
+        self.dt = self.core.dt
         self._ticks = max(1, round(cfg["control_frequency"] / cfg["traffic_frequency"]))
         self.traffic_dt = self._ticks * self.dt  # [s]: whole control periods
         self.metadata = {**self.metadata, "render_fps": round(cfg["control_frequency"])}
@@ -87,7 +88,7 @@ class RoadTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
                      "simulation_frequency": 1.0 / self.traffic_dt, "policy_frequency": 1.0 / self.traffic_dt,
                      "offscreen_rendering": render_mode != "human"}
         self._hw = self.ROAD(config=hw_config)
-        low, high = self._core.obs_low, self._core.obs_high
+        low, high = self.core.obs_low, self.core.obs_high
         v_max = float(high[L.O_SPEED])
         self._obs_low = np.concatenate([low, np.array([0.0, -2 * v_max], dtype=np.float32)])
         self._obs_high = np.concatenate([high, np.array([GAP_RANGE, 2 * v_max], dtype=np.float32)])
@@ -117,7 +118,7 @@ class RoadTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         ego = hw.vehicle
         if not isinstance(ego, AGVVehicle):  # pragma: no cover - the action type guarantees it
             raise RuntimeError("the highway-env env did not create an AGVVehicle ego")
-        core, cfg = self._core, self.config
+        core, cfg = self.core, self.config
         lane_index = ego.lane_index
         s0, lat0 = ego.lane.local_coordinates(ego.position)
         length = cfg["speed"] * core.duration * 1.05 + 50.0
@@ -152,7 +153,7 @@ class RoadTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
             self._traffic_step()
         else:
             self._update_traffic()
-        core = self._core
+        core = self.core
         terminated = bool(core.flags[0, 0]) or ego.crashed
         truncated = bool(core.flags[0, 1]) and not terminated
         reward = float(core.reward[0])
@@ -216,7 +217,7 @@ class RoadTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
     def _observation(self) -> np.ndarray:
         gap, closing = self._gap, self._closing
         obs = np.empty(L.N_OBS + 2, dtype=np.float32)
-        obs[:L.N_OBS] = self._core.obs[0]  # inside its bounds already
+        obs[:L.N_OBS] = self.core.obs[0]  # inside its bounds already
         obs[L.N_OBS] = gap  # in [0, GAP_RANGE]
         obs[L.N_OBS + 1] = min(max(closing, self._closing_range[0]), self._closing_range[1])
         if self._noise is not None:
@@ -225,7 +226,7 @@ class RoadTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         return obs
 
     def _info(self, terminated: bool) -> dict[str, Any]:
-        core, ego = self._core, self._ego
+        core, ego = self.core, self._ego
         values = core.out[0].tolist()
         info = info_dict(values)
         info["gap"], info["closing_speed"] = self._gap, self._closing
@@ -241,7 +242,7 @@ class RoadTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
     @property
     def reference(self) -> Any:
         """The :class:`agv_env.references.Reference` the AGV tracks now (the lane centreline)."""
-        return self._core.reference
+        return self.core.reference
 
     @property
     def scenario(self) -> str:
@@ -283,7 +284,7 @@ class RoadTrackingEnv(gym.Env[np.ndarray, np.ndarray]):
         """The reference (the lane centreline the AGV tracks) over the next seconds."""
         import pygame
 
-        core = self._core
+        core = self.core
         table = core.table(0)
         j = int(core.S[0, L.S_IDX])
         rows = table[max(j - 40, 0):j + 300:2, :2]
@@ -469,25 +470,16 @@ class HighwayTrackingEnv(RoadTrackingEnv):
 def _validate(cfg: dict[str, Any], extra: Mapping[str, Any], road: Any) -> None:
     """Check the keys the highway-env scenarios add (ValueError naming the key and the valid range)."""
     for key in ("speed", "max_lateral_accel", "max_longitudinal_accel", "traffic_frequency"):
-        value = cfg[key]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-            raise ValueError(f"{key} must be a finite number > 0, got {value!r}")
-        cfg[key] = float(value)
+        cfg[key] = positive(key, cfg[key])
     if cfg["traffic_frequency"] > cfg["control_frequency"]:
         raise ValueError(f"traffic_frequency must be <= control_frequency ({cfg['control_frequency']} Hz), "
                          f"got {cfg['traffic_frequency']}")
-    if cfg["speed_profile"] not in SPEED_PROFILES:
-        raise ValueError(f"unknown speed_profile {cfg['speed_profile']!r}; valid choices: {', '.join(SPEED_PROFILES)}")
+    choice("speed_profile", cfg["speed_profile"], SPEED_PROFILES)
     for key, low in (("vehicles_count", 0), ("lanes_count", 1)):
         if key in extra:
-            value = cfg[key]
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-                raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
+            cfg[key] = integer(key, cfg[key], low)
     if "initial_lane_id" in extra and cfg["initial_lane_id"] is not None:
-        lane = cfg["initial_lane_id"]
-        if isinstance(lane, bool) or not isinstance(lane, (int, np.integer)) or not 0 <= lane < cfg["lanes_count"]:
-            raise ValueError(f"initial_lane_id must be None or an integer in [0, {cfg['lanes_count'] - 1}], "
-                             f"got {lane!r}")
+        cfg["initial_lane_id"] = integer("initial_lane_id", cfg["initial_lane_id"], 0, cfg["lanes_count"] - 1)
     given = cfg["highway_config"]
     if not isinstance(given, Mapping):
         raise ValueError(f"highway_config must be a dict of highway-env config keys, got {given!r}")

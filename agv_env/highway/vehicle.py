@@ -37,11 +37,11 @@ class _CoreScalar:
     def __get__(self, obj: Any, owner: type | None = None) -> Any:
         if obj is None:
             return self
-        core = obj._core
+        core = obj.core
         return getattr(obj, self.attr) if core is None else float(core.S[obj._row, self.column])
 
     def __set__(self, obj: Any, value: float) -> None:
-        if obj._core is not None:
+        if obj.core is not None:
             raise AttributeError(f"the AGV's {self.name} is its batch core's state; reset the env to change it")
         setattr(obj, self.attr, float(value))
 
@@ -59,7 +59,7 @@ class AGVVehicle(Vehicle):
 
     def __init__(self, road: Any, position: Any, heading: float = 0.0, speed: float = 0.0,
                  predition_type: str = "constant_steering") -> None:
-        self._core: Any = None
+        self.core: Any = None
         self._row = 0
         self._lane_stale = False
         super().__init__(road, position, heading, speed, predition_type)
@@ -72,7 +72,7 @@ class AGVVehicle(Vehicle):
         :param lanes: the lanes the row's reference follows
         :param lane_of_row: for each row of its reference table, the index into ``lanes``
         """
-        self._core = core
+        self.core = core
         self._row = int(row)
         self._lanes = lanes
         self._lane_of_row = lane_of_row
@@ -86,26 +86,21 @@ class AGVVehicle(Vehicle):
         self._lane_stale = True
 
     @property
-    def command(self) -> np.ndarray:
-        """The stored normalized action [steering, drive]."""
-        return self._action[self._row].copy()
-
-    @property
     def attached(self) -> bool:
         """Whether a core row holds this vehicle's state."""
-        return self._core is not None
+        return self.core is not None
 
     # -- the state is the core's ----------------------------------------------------------------
     @property  # type: ignore[override]
     def position(self) -> np.ndarray:
-        if self._core is None:
+        if self.core is None:
             return self._position
-        s = self._core.S[self._row]
+        s = self.core.S[self._row]
         return np.array((s[L.S_X], s[L.S_Y]))
 
     @position.setter
     def position(self, value: Any) -> None:
-        if self._core is not None:
+        if self.core is not None:
             raise AttributeError("the AGV's position is its batch core's state; reset the env to move it")
         self._position = np.array(value, dtype=np.float64)
 
@@ -115,9 +110,9 @@ class AGVVehicle(Vehicle):
     @property
     def velocity(self) -> np.ndarray:
         """World-frame velocity [m/s], the lateral (slip) velocity included."""
-        if self._core is None:
+        if self.core is None:
             return self._speed * self.direction
-        s = self._core.S[self._row]
+        s = self.core.S[self._row]
         c, sn = math.cos(s[L.S_PSI]), math.sin(s[L.S_PSI])
         return np.array((c * s[L.S_VX] - sn * s[L.S_VY], sn * s[L.S_VX] + c * s[L.S_VY]))
 
@@ -145,7 +140,7 @@ class AGVVehicle(Vehicle):
         """The reference's lane at the current projection, or the one beside it the vehicle is
         closest to (by lateral offset)."""
         self._lane_stale = False
-        row = min(int(self._core.S[self._row, L.S_IDX]), len(self._lane_of_row) - 1)
+        row = min(int(self.core.S[self._row, L.S_IDX]), len(self._lane_of_row) - 1)
         ref = self._lanes[int(self._lane_of_row[max(row, 0)])]
         network = self.road.network
         pos = self.position
@@ -167,9 +162,9 @@ class AGVVehicle(Vehicle):
     def step(self, dt: float) -> None:
         """Advance the AGV by ``dt`` [s] (rounded to whole control periods of its core, at least
         one) holding the stored action, then update what depends on its state."""
-        if self._core is None:
+        if self.core is None:
             raise RuntimeError("an AGVVehicle steps only once attached to a batch core (the env does this at reset)")
-        core = self._core
+        core = self.core
         n = round(dt / core.dt)
         core.step(self._action)
         for _ in range(n - 1):
@@ -179,9 +174,9 @@ class AGVVehicle(Vehicle):
     @property  # type: ignore[override]
     def action(self) -> dict[str, float]:
         """highway-env's action record: the road-wheel angle [rad] (what its graphics draw)."""
-        if self._core is None:
+        if self.core is None:
             return self._action_record
-        return {"steering": float(self._core.S[self._row, L.S_DELTA]), "acceleration": 0.0}
+        return {"steering": float(self.core.S[self._row, L.S_DELTA]), "acceleration": 0.0}
 
     @action.setter
     def action(self, value: dict[str, float]) -> None:
@@ -189,7 +184,7 @@ class AGVVehicle(Vehicle):
 
     def on_state_update(self) -> None:
         """Mark the lane for a lazy update; record the history when the road keeps one."""
-        if self._core is None:
+        if self.core is None:
             super().on_state_update()
             return
         self._lane_stale = True

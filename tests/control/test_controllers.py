@@ -11,7 +11,7 @@ import pytest
 from scipy import signal
 from scipy.special import binom, gamma
 
-import agv_env  # noqa: F401
+import agv_env
 from agv_env import OBS_INDEX as I
 from agv_env import VehicleParams
 from agv_env.actuators import drive_current_voltage, steer_servo_voltage
@@ -25,7 +25,7 @@ from controllers.fractional import (
     sos_steady_state,
 )
 
-SCENARIOS = ["sine_heading", "constant_heading", "circle", "double_lane_change", "figure_eight"]
+SCENARIOS = list(agv_env.NAMED_SCENARIOS)
 MODES = ["voltage", "setpoint", "ideal"]
 PARAMS = ["thesis", "thesis_perturbed"]
 
@@ -35,7 +35,7 @@ def episode(ctrl_cls: type, preset: str, horizon: float = 20.0, **env_kwargs):  
     ctrl = ctrl_cls.for_env(env, preset=preset)
     obs, _ = env.reset(seed=0)
     lat, steer = [], []
-    for k in range(env.unwrapped._core.horizon_steps):
+    for k in range(env.unwrapped.core.horizon_steps):
         action, _ = ctrl.predict(obs, episode_start=np.array([k == 0]))
         obs, _, terminated, truncated, info = env.step(action)
         lat.append(info["lateral_error"])
@@ -50,7 +50,7 @@ def test_each_controller_keeps_the_vehicle_on_every_path(name: str, scenario: st
     for mode, params in itertools.product(MODES, PARAMS):
         terminated, lat, _, obs, env = episode(CONTROLLERS[name], "default", scenario=scenario, action_mode=mode,
                                                params=params)
-        corridor = env.unwrapped.config["max_lateral_error"]
+        corridor = env.unwrapped.core.max_lateral_error
         assert not terminated, (mode, params)
         assert np.all(np.isfinite(lat)) and np.all(np.isfinite(obs))
         assert np.abs(lat).max() < 0.75 * corridor, (mode, params, np.abs(lat).max())
@@ -407,6 +407,7 @@ def test_presets_hold_every_scenario_on_ten_seeds(name: str, preset: str) -> Non
             assert not traces["terminated"].any(), (scenario, params, np.flatnonzero(traces["terminated"]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("name", "preset"), TUNED)
 def test_tuned_presets_hold_their_tuning_scenario_on_ten_seeds(name: str, preset: str) -> None:
     """Scored from four starts in tuning, checked on ten (nominal vehicle, as tuned): no seed
@@ -426,7 +427,7 @@ def test_controllers_and_train_use_only_public_agv_env_names() -> None:
     import re
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     private = re.compile(r"agv_env(\.|\s+import\s+)(_\w+|core\b)|TrackingCore")
     offenders = [f"{path.relative_to(root)}:{n}: {line.strip()}"
                  for folder in ("controllers", "train") for path in sorted((root / folder).rglob("*.py"))

@@ -82,10 +82,10 @@ def test_observation_matches_info_and_sign_convention() -> None:
 def test_non_finite_action_raises_and_steps_nothing(bad: float) -> None:
     env = gym.make("agv_env/SineHeading-v0")
     env.reset(seed=0)
-    before = env.unwrapped._core.S.copy()
+    before = env.unwrapped.core.S.copy()
     with pytest.raises(ValueError, match="not finite"):
         env.step(np.array([bad, 0.0], np.float32))
-    np.testing.assert_array_equal(env.unwrapped._core.S, before)
+    np.testing.assert_array_equal(env.unwrapped.core.S, before)
 
 
 def test_out_of_range_action_is_clipped() -> None:
@@ -173,7 +173,7 @@ def test_randomize_draws_from_np_random() -> None:
     masses = []
     for seed in (1, 2, 1):
         env.reset(seed=seed)
-        p = env.unwrapped._core.env_params[0]
+        p = env.unwrapped.core.env_params[0]
         assert 1400.0 <= p.mass <= 1700.0 and 40000 <= p.cornering_stiffness_front <= 80000
         masses.append(p.mass)
     assert masses[0] == masses[2] != masses[1]
@@ -183,7 +183,7 @@ def test_randomize_draws_from_np_random() -> None:
     assert masses[0] == rng.uniform(1400.0, 1700.0)
     env_default = gym.make("agv_env/SineHeading-v0", randomize=True)
     env_default.reset(seed=0)
-    assert env_default.unwrapped._core.env_params[0].cornering_stiffness_rear <= 80000.0
+    assert env_default.unwrapped.core.env_params[0].cornering_stiffness_rear <= 80000.0
 
 
 def test_obs_noise_is_seeded_and_bounded() -> None:
@@ -227,7 +227,7 @@ def test_truncates_at_horizon() -> None:
 def test_non_finite_state_terminates_without_nan_in_obs() -> None:
     env = gym.make("agv_env/SineHeading-v0")
     env.reset(seed=0)
-    env.unwrapped._core.S[0, 3] = np.nan  # corrupt the lateral velocity
+    env.unwrapped.core.S[0, 3] = np.nan  # corrupt the lateral velocity
     obs, reward, terminated, truncated, info = env.step(np.zeros(2, np.float32))
     assert terminated
     assert np.all(np.isfinite(obs)) and np.isfinite(reward)

@@ -17,7 +17,7 @@ import pytest
 import agv_env  # noqa: F401
 from agv_env import _backend
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = Path(_backend.__file__).parent
 USABLE, WHY = _backend.aot_status()
 needs_aot = pytest.mark.skipif(not USABLE, reason=f"ahead-of-time kernels not in use: {WHY}")
@@ -37,16 +37,16 @@ def test_aot_module_is_built_and_current() -> None:
             pytest.fail(f"AGV_ENV_REQUIRE_AOT=1 but the ahead-of-time kernels are not used: {WHY}")
         pytest.skip(WHY)
     env = gym.make("agv_env/SineHeading-v0")
-    assert env.unwrapped._core.kernels.origin == "aot"
+    assert env.unwrapped.core.kernels.origin == "aot"
     vec = gym.make_vec("agv_env/SineHeading-v0", num_envs=4)
-    assert vec.unwrapped._core.kernels.origin == "jit"  # the parallel kernel
+    assert vec.unwrapped.core.kernels.origin == "jit"  # the parallel kernel
 
 
 def _vector_core(mode: str, n: int = 24):  # type: ignore[no-untyped-def]
     mix = ["random_road", "double_lane_change", "circle", "figure_eight", "constant_heading"]
     envs = gym.make_vec("agv_env/SineHeading-v0", num_envs=n, action_mode=mode, scenario=mix, randomize=True)
     envs.reset(seed=3)
-    return envs.unwrapped._core
+    return envs.unwrapped.core
 
 
 @needs_aot
@@ -64,8 +64,9 @@ def test_aot_and_jit_kernels_agree_bit_for_bit(mode: str) -> None:
     for t in range(400):
         a = np.clip(rng.normal(0, 0.8, (core.num_envs, 2)) * (1 + (t % 50 < 10)), -1.5, 1.5)
         skip = rng.random(core.num_envs) < 0.1
-        r_aot = _aot.step(core.S, core.P, core.bank, core.meta, core._c, a, skip, core.obs, core.out, core.flags)
-        r_jit = K.step_serial(twins["S"], core.P, core.bank, core.meta, core._c, a, skip, twins["obs"],
+        r_aot = _aot.step(core.S, core.P, core.bank, core.meta, core.kernel_config, a, skip, core.obs, core.out,
+                          core.flags)
+        r_jit = K.step_serial(twins["S"], core.P, core.bank, core.meta, core.kernel_config, a, skip, twins["obs"],
                               twins["out"], twins["flags"])
         assert r_aot == r_jit == -1
         for name in arrays:
@@ -74,13 +75,13 @@ def test_aot_and_jit_kernels_agree_bit_for_bit(mode: str) -> None:
             rows = np.arange(core.num_envs)
             unit = rng.random((core.num_envs, 3))
             fixed = np.full(3, np.nan)
-            _aot.init(core.S, core.P, core.bank, core.meta, core._c, rows, unit, core._noise, fixed, core.obs,
-                      core.out, core.flags)
-            K.init_rows(twins["S"], core.P, core.bank, core.meta, core._c, rows, unit, core._noise, fixed,
-                        twins["obs"], twins["out"], twins["flags"])
+            _aot.init(core.S, core.P, core.bank, core.meta, core.kernel_config, rows, unit, core.initial_noise, fixed,
+                      core.obs, core.out, core.flags)
+            K.init_rows(twins["S"], core.P, core.bank, core.meta, core.kernel_config, rows, unit, core.initial_noise,
+                        fixed, twins["obs"], twins["out"], twins["flags"])
     assert np.abs(core.S).max() > 1.0
     bad = np.array([[0.0, 0.0]] * (core.num_envs - 1) + [[np.nan, 0.0]])
-    assert _aot.step(core.S, core.P, core.bank, core.meta, core._c, bad, core._no_skip, core.obs, core.out,
+    assert _aot.step(core.S, core.P, core.bank, core.meta, core.kernel_config, bad, core.no_skip, core.obs, core.out,
                      core.flags) == core.num_envs - 1
 
 
@@ -95,7 +96,7 @@ def test_aot_road_builder_equals_jit() -> None:
     for _ in range(50):
         u = rng.random(K.R.N_DRAWS)
         a, b = np.zeros((rows, core.bank.shape[1])), np.zeros((rows, core.bank.shape[1]))
-        assert _aot.build_road(u, core._road_args, core.duration, a) == K.build_road(u, core._road_args,
+        assert _aot.build_road(u, core.road_args, core.duration, a) == K.build_road(u, core.road_args,
                                                                                       core.duration, b)
         np.testing.assert_array_equal(a, b)
 
@@ -108,7 +109,7 @@ def test_single_env_same_episodes_with_either_kernels(env_id: str, monkeypatch: 
     for choice in ("aot", "jit"):
         monkeypatch.setenv(_backend.ENV_VAR, choice)
         env = gym.make(env_id, horizon=3.0)
-        assert env.unwrapped._core.kernels.origin == choice
+        assert env.unwrapped.core.kernels.origin == choice
         obs, _ = env.reset(seed=11)
         trace = [obs]
         for a in actions:
@@ -150,7 +151,7 @@ def test_stale_module_falls_back_to_jit(monkeypatch: pytest.MonkeyPatch, fresh_c
     use, why = _backend.aot_status()
     assert not use and ("stale" in why or "not built" in why)
     assert _backend.kernels(parallel=False).origin == "jit"
-    assert gym.make("agv_env/SineHeading-v0").unwrapped._core.kernels.origin == "jit"
+    assert gym.make("agv_env/SineHeading-v0").unwrapped.core.kernels.origin == "jit"
     monkeypatch.setenv(_backend.ENV_VAR, "aot")
     with pytest.raises(RuntimeError, match="AGV_ENV_KERNELS=aot"):
         gym.make("agv_env/SineHeading-v0")
@@ -162,7 +163,7 @@ def test_missing_module_falls_back_to_jit(monkeypatch: pytest.MonkeyPatch, fresh
     use, why = _backend.aot_status()
     assert not use and "not built" in why and "make aot" in why
     env = gym.make("agv_env/SineHeading-v0")
-    assert env.unwrapped._core.kernels.origin == "jit"
+    assert env.unwrapped.core.kernels.origin == "jit"
     env.reset(seed=0)
     assert np.isfinite(env.step(np.array([1.0, 1.0]))[0]).all()
 

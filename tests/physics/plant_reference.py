@@ -1,6 +1,6 @@
 """An independent continuous-time model of the plant for scipy.integrate.solve_ivp.
 
-Written from DESIGN.md sec. 3 with numpy, sharing no code with the kernels, so the env's
+Written from docs/physics.md with numpy, sharing no code with the kernels, so the env's
 discretization can be checked against it.
 """
 

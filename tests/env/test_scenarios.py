@@ -27,7 +27,7 @@ def test_sub_env_of_a_scenario_list_equals_a_single_env_of_the_scenario_it_drew(
     n, steps, seed = 10, 150, 40
     envs = gym.make_vec("agv_env/Tracking-v0", num_envs=n, scenario=MIX, action_mode="setpoint")
     obs_v, info_v = envs.reset(seed=seed)
-    drawn = [envs.unwrapped._core.scenario_of(i) for i in range(n)]
+    drawn = [envs.unwrapped.core.scenario_of(i) for i in range(n)]
     assert len(set(drawn)) >= 3  # the sub-envs really run different paths at once
     acts = _actions(n, steps)
     traj_v, rew_v = [obs_v], []
@@ -52,10 +52,10 @@ def test_scenario_weights_and_per_name_options() -> None:
     envs = TrackingVectorEnv(400, scenario=["circle", "figure_eight"], scenario_weights=[3, 1],
                              scenario_options={"circle": {"radius": 80.0}})
     envs.reset(seed=0)
-    names = [envs._core.scenario_of(i) for i in range(400)]
+    names = [envs.core.scenario_of(i) for i in range(400)]
     assert 0.68 < names.count("circle") / 400 < 0.82
     i = names.index("circle")
-    table = envs._core.table(i)
+    table = envs.core.table(i)
     assert np.hypot(table[:, L.R_X], table[:, L.R_Y] - 80.0).max() == pytest.approx(80.0, rel=1e-4)
     with pytest.raises(ValueError, match="one per scenario"):
         TrackingVectorEnv(2, scenario=["circle", "figure_eight"], scenario_weights=[1.0])
@@ -82,14 +82,14 @@ def test_random_road_same_seed_same_road_different_seed_different_road() -> None
     # a vector env draws sub-env i's road from seed + i, like the single env
     envs = TrackingVectorEnv(3, scenario="random_road")
     envs.reset(seed=6)
-    np.testing.assert_array_equal(envs._core.table(1), a)
+    np.testing.assert_array_equal(envs.core.table(1), a)
 
 
 @pytest.mark.parametrize("profile", ["constant", "curvature"])
 def test_curvature_and_curvature_rate_bounds_hold_on_1000_roads(profile: str) -> None:
     envs = TrackingVectorEnv(1000, scenario="random_road", speed_profile=profile)
     envs.reset(seed=123)
-    core = envs._core
+    core = envs.core
     opts = RoadOptions(speed_profile=profile)
     p = VehicleParams()
     args = road_arguments(opts, p)

@@ -79,7 +79,7 @@ def _check_invariants(env: Any, obs: np.ndarray) -> None:
     u = env.unwrapped
     space = u.observation_space
     assert np.all(np.isfinite(obs)) and np.all(obs >= space.low) and np.all(obs <= space.high)
-    core = u._core
+    core = u.core
     s = core.S[0]
     p = core.env_params[0]
     v_no_load = p.drive.no_load_speed * p.wheel_radius / p.drive.gear_ratio  # [m/s]

@@ -16,7 +16,7 @@ import pytest
 
 import agv_env  # noqa: F401
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ACTIONS = np.random.default_rng(42).uniform(-0.4, 0.4, size=(150, 2)).astype(np.float32)
 CORE_IDS = ("agv_env/RandomRoad-v0", "agv_env/SineHeading-v0")
 
@@ -90,6 +90,7 @@ def test_make_vec_modes_agree_with_single_envs(env_id: str, modes: tuple[str, ..
         np.testing.assert_array_equal(np.stack(got, axis=1), expected, err_msg=mode)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("env_id", ["agv_env/RandomRoad-v0", "agv_env/Racetrack-v0"])
 def test_sb3_subproc_vec_env_agrees_with_single_envs(env_id: str) -> None:
     from stable_baselines3.common.env_util import make_vec_env

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 AGV = [sys.executable, "-m", "train.cli"]
 BENCH = ["bench", "--controllers", "stsmc-default", "pid-default", "--scenarios", "circle", "--params", "thesis",
          "--seeds", "2", "--horizon", "2", "--no-heatmap", "--no-plots", "--no-progress"]
@@ -44,6 +44,7 @@ def _times(n: int, low: float, high: float, seed: int) -> list[float]:
     return sorted(np.random.default_rng(seed).uniform(low, high, n).tolist())
 
 
+@pytest.mark.slow
 def test_bench_killed_at_random_moments_keeps_old_or_new_results_whole(tmp_path: Path) -> None:
     out = tmp_path / "bench"
     subprocess.run([*AGV, *BENCH, "--out", str(out)], cwd=ROOT, check=True, capture_output=True, timeout=300)
@@ -61,6 +62,7 @@ def test_bench_killed_at_random_moments_keeps_old_or_new_results_whole(tmp_path:
     assert [p.name for p in tmp_path.iterdir()] == ["bench"]
 
 
+@pytest.mark.slow
 def test_tune_killed_at_random_moments_never_leaves_a_truncated_file(tmp_path: Path) -> None:
     out = tmp_path / "gains.json"
     cmd = [*AGV, "tune", "--controller", "pid", "--method", "ga", "--pop", "6", "--gens", "4", "--seed", "0",
@@ -74,6 +76,7 @@ def test_tune_killed_at_random_moments_never_leaves_a_truncated_file(tmp_path: P
             assert code is None
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("delay", _times(3, 1.0, 6.0, seed=3))
 def test_reproduce_killed_keeps_the_old_tables_whole(tmp_path: Path, delay: float) -> None:
     out = tmp_path / "repro"

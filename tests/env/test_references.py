@@ -55,7 +55,7 @@ def test_iso3888_2_geometry() -> None:
 def test_figure_eight_projection_keeps_continuity_at_the_crossing() -> None:
     env = gym.make("agv_env/FigureEight-v0", action_mode="ideal", initial_noise=0.0)
     env.reset(seed=0)
-    core = env.unwrapped._core
+    core = env.unwrapped.core
     # ride the reference exactly: put the vehicle on it each step and check the projection index
     table = core.reference.table
     idx = []
@@ -111,7 +111,7 @@ def test_waypoint_errors_for_arrays_and_missing_files(tmp_path: Path) -> None:
         build_reference("waypoints", 5.0, points=[["a", "b"]] * 5)
     with pytest.raises(ValueError, match="cannot read waypoint file"):
         load_waypoints(tmp_path / "missing.csv")
-    with pytest.raises(ValueError, match="valid: constant, curvature"):
+    with pytest.raises(ValueError, match="valid choices: constant, curvature"):
         build_reference("circle", 5.0, speed_profile="fast")
     with pytest.raises(ValueError, match="speed must be"):
         build_reference("circle", 5.0, speed=0.0)

@@ -11,16 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from train.bench import (
-    DEFAULT_CONTROLLERS,
-    SCENARIOS,
-    BenchArgs,
-    bench,
-    improvement,
-    iqm_ci,
-    quick,
-)
+from train.bench import SCENARIOS, BenchArgs, bench, quick
 from train.cli import main
+from train.registry import DEFAULT_CONTROLLERS
+from train.stats import improvement, iqm_ci
 
 
 def test_iqm_and_confidence_interval_on_hand_checked_cases() -> None:
@@ -40,17 +34,18 @@ def test_iqm_and_confidence_interval_on_hand_checked_cases() -> None:
     # the fast forms equal rliable's own functions
     from rliable import metrics as rm
 
-    from train.bench import _iqms, probability_of_improvement
+    from train.stats import iqms, probability_of_improvement
 
     rng = np.random.default_rng(0)
     for runs in (3, 7, 10, 30):
         m = rng.random((runs, 3, 4))
-        np.testing.assert_allclose(_iqms(m), [rm.aggregate_iqm(m[..., k]) for k in range(4)], rtol=1e-12)
+        np.testing.assert_allclose(iqms(m), [rm.aggregate_iqm(m[..., k]) for k in range(4)], rtol=1e-12)
         a, b = rng.random((runs, 3)), rng.random((runs, 3))
         b[0] = a[0]  # ties count one half
         assert probability_of_improvement(a, b)[0] == pytest.approx(rm.probability_of_improvement(-a, -b))
 
 
+@pytest.mark.slow
 def test_bench_quick_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "bench"
     args = quick(BenchArgs(out=str(out), progress=False))
@@ -93,6 +88,7 @@ def test_bench_rejects_bad_choices(tmp_path: Path) -> None:
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_reproduce_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "repro"
     assert main(["reproduce", "--out", str(out)]) == 0

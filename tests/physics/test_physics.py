@@ -15,7 +15,7 @@ from agv_env import OBS_INDEX as I
 from agv_env import VehicleParams
 from agv_env import layout as L
 from agv_env.dynamics import drive_inertia, error_model, motor_state_space, motor_transfer_function, zoh
-from tests.plant_reference import limited_motor_ivp, plant_rhs
+from tests.physics.plant_reference import limited_motor_ivp, plant_rhs
 
 THESIS = VehicleParams.preset("thesis")
 STATE_COLS = [L.S_X, L.S_Y, L.S_PSI, L.S_VY, L.S_R, L.S_SI, L.S_SW, L.S_STH, L.S_DI, L.S_DW]
@@ -47,7 +47,7 @@ def test_steady_state_yaw_rate_gain_ideal_mode(tyre: str, rel: float) -> None:
     for _ in range(300):
         obs, *_ = env.step(np.array([delta / THESIS.max_steer_angle, 0.0]))
     assert obs[I["speed"]] == pytest.approx(30.0)
-    assert env.unwrapped._core.S[0, L.S_R] / delta == pytest.approx(7.034, rel=max(rel, 7e-5))
+    assert env.unwrapped.core.S[0, L.S_R] / delta == pytest.approx(7.034, rel=max(rel, 7e-5))
 
 
 def test_steering_motor_step_matches_transfer_function_and_solve_ivp() -> None:
@@ -58,8 +58,8 @@ def test_steering_motor_step_matches_transfer_function_and_solve_ivp() -> None:
     env.reset(seed=0)
     delta = []
     for _ in range(100):
-        env.step(np.array([volts / st.max_voltage, env.unwrapped._core.S[0, L.S_A1]]))
-        delta.append(env.unwrapped._core.S[0, L.S_DELTA])
+        env.step(np.array([volts / st.max_voltage, env.unwrapped.core.S[0, L.S_A1]]))
+        delta.append(env.unwrapped.core.S[0, L.S_DELTA])
     t = np.arange(1, 101) * 0.01
     num, den = motor_transfer_function(st, output="angle")  # thesis eq. 3.44a, rotor angle
     _, y = signal.step(signal.lti(num, den), T=np.concatenate([[0.0], t]))
@@ -74,9 +74,9 @@ def test_steering_motor_stops_hold() -> None:
     env = straight_env(action_mode="voltage")
     env.reset(seed=0)
     for _ in range(200):
-        obs, *_ = env.step(np.array([1.0, env.unwrapped._core.S[0, L.S_A1]]))
+        obs, *_ = env.step(np.array([1.0, env.unwrapped.core.S[0, L.S_A1]]))
     assert obs[I["steer_angle"]] == pytest.approx(THESIS.max_steer_angle, rel=1e-6)
-    assert env.unwrapped._core.S[0, L.S_SW] == 0.0
+    assert env.unwrapped.core.S[0, L.S_SW] == 0.0
 
 
 def test_drive_motor_step_matches_transfer_function() -> None:
@@ -85,7 +85,7 @@ def test_drive_motor_step_matches_transfer_function() -> None:
     d = p.drive
     env = straight_env(action_mode="voltage", params=p)
     env.reset(seed=0, options={"speed": 20.0})
-    u0 = env.unwrapped._core.S[0, L.S_UD]
+    u0 = env.unwrapped.core.S[0, L.S_UD]
     du = 20.0
     speed = []
     for _ in range(100):
@@ -107,18 +107,19 @@ def test_drive_current_limit_and_voltage_saturation() -> None:
     env.reset(seed=0, options={"speed": 20.0})
     for _ in range(20):
         _, _, _, _, info = env.step(np.array([0.0, 5.0]))
-    core = env.unwrapped._core
+    core = env.unwrapped.core
     assert info["u_drive"] == THESIS.drive.max_voltage
     assert core.S[0, L.S_DI] == pytest.approx(THESIS.drive.max_current)
 
 
+@pytest.mark.slow
 def test_steering_current_limit_matches_hybrid_solve_ivp() -> None:
     """Bang-bang steering voltages drive the current into the 80 A limit again and again; the
     kernel's piecewise-exact solution equals solve_ivp of the switching driver."""
     st = THESIS.steering
     env = straight_env(action_mode="voltage")
     env.reset(seed=0, options={"speed": 20.0})
-    core = env.unwrapped._core
+    core = env.unwrapped.core
     volts = np.array([12, 12, -12, -12, 12, 12, 6, -12, 0, 0] * 4, dtype=float)
     hold = core.S[0, L.S_A1]
     got = []
@@ -156,7 +157,7 @@ def test_drive_current_limit_matches_hybrid_solve_ivp(params: VehicleParams, v0:
     d = params.drive
     env = straight_env(action_mode="voltage", params=params)
     env.reset(seed=0, options={"speed": v0})
-    core = env.unwrapped._core
+    core = env.unwrapped.core
     x0 = [core.S[0, L.S_DI], core.S[0, L.S_DW], 0.0]
     got = []
     for _ in range(100):
@@ -211,7 +212,7 @@ def test_zoh_is_exact_for_a_first_order_lag() -> None:
 def test_full_plant_matches_solve_ivp(tyre: str) -> None:
     env = straight_env(action_mode="voltage", tyre_model=tyre)
     env.reset(seed=0, options={"speed": 20.0})
-    core = env.unwrapped._core
+    core = env.unwrapped.core
     z0 = core.S[0, STATE_COLS].copy()
     us, ud = 0.6, core.S[0, L.S_UD] + 10.0
     for _ in range(100):
@@ -264,7 +265,7 @@ def test_setpoint_servo_tracks_and_current_loop_gives_torque() -> None:
     for _ in range(50):
         obs, _, _, _, info = env.step(np.array([cmd / THESIS.max_steer_angle, 0.1]))
     assert obs[I["steer_angle"]] == pytest.approx(cmd, rel=1e-3)
-    core = env.unwrapped._core
+    core = env.unwrapped.core
     # the inverse-model current loop settles on the commanded torque (tau_e = 4 ms << 10 ms)
     assert core.S[0, L.S_DI] == pytest.approx(0.1 * THESIS.drive.max_current, rel=1e-3)
 
@@ -282,7 +283,7 @@ def test_setpoint_mode_equals_voltage_mode_with_the_shared_loops() -> None:
     rng = np.random.default_rng(0)
     for _ in range(200):
         a = rng.uniform(-0.3, 0.3, 2)
-        s = vo.unwrapped._core.S[0]
+        s = vo.unwrapped.core.S[0]
         us = K.steer_servo_voltage(p.steer_servo_kp, p.steer_servo_kd, p.steering.max_voltage,
                                    a[0] * p.max_steer_angle, s[L.S_DELTA], s[L.S_DRATE])
         d = p.drive
@@ -290,7 +291,7 @@ def test_setpoint_mode_equals_voltage_mode_with_the_shared_loops() -> None:
                                      d.max_voltage, a[1] * d.max_torque, s[L.S_VX])
         obs_sp, *_ = sp.step(a)
         obs_vo, *_ = vo.step(np.array([us / p.steering.max_voltage, ud / d.max_voltage]))
-        np.testing.assert_allclose(sp.unwrapped._core.S[0, :L.S_A0], vo.unwrapped._core.S[0, :L.S_A0],
+        np.testing.assert_allclose(sp.unwrapped.core.S[0, :L.S_A0], vo.unwrapped.core.S[0, :L.S_A0],
                                    rtol=1e-11, atol=1e-12)
 
 
@@ -300,7 +301,7 @@ def test_low_speed_kinematic_blend_is_finite_and_turns() -> None:
     for _ in range(300):
         obs, _, terminated, _, _ = env.step(np.array([0.5, 0.0]))
     assert np.all(np.isfinite(obs)) and not terminated
-    core = env.unwrapped._core
+    core = env.unwrapped.core
     # purely kinematic below 0.5 m/s: psi' = v tan(delta) / L
     expected = 0.2 * np.tan(0.5 * THESIS.max_steer_angle) / THESIS.wheelbase
     assert core.S[0, L.S_R] == pytest.approx(expected, rel=1e-6)
@@ -327,7 +328,7 @@ def test_saturated_tyres_limit_lateral_force() -> None:
 
 def test_kernel_physics_frequency_rounding() -> None:
     env = gym.make("agv_env/SineHeading-v0", physics_frequency=250.0)
-    core = env.unwrapped._core
+    core = env.unwrapped.core
     assert core.dt_sim == pytest.approx(1 / 300)  # 3 substeps of the 100 Hz control period
     assert agv_env.default_config()["physics_frequency"] == 200.0
 
@@ -343,7 +344,7 @@ def test_current_limit_with_underdamped_motor_modes_matches_hybrid_solve_ivp() -
     freq = 5000.0  # the ringing lasts about a millisecond: sample inside it
     env = straight_env(action_mode="voltage", params=p, control_frequency=freq, physics_frequency=freq)
     env.reset(seed=0, options={"speed": 20.0})
-    core = env.unwrapped._core
+    core = env.unwrapped.core
     assert core.P[0, L.P_SREAL] == 0.0
     volts = np.array([48, 48, 48, -48, -48, 30, 0, -48, 48, 10] * 6, dtype=float)
     hold = core.S[0, L.S_A1]

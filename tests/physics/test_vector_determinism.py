@@ -142,7 +142,7 @@ for mode in ("voltage", "setpoint", "ideal"):
     rows = []
     for _ in range(400):
         obs, rew, term, trunc, info = envs.step(rng.uniform(-0.4, 0.4, (2, 2)))
-        rows.append(np.concatenate([envs.unwrapped._core.S.ravel(), rew]).tolist())
+        rows.append(np.concatenate([envs.unwrapped.core.S.ravel(), rew]).tolist())
     out[mode] = rows
 json.dump(out, sys.stdout)
 """
@@ -155,6 +155,7 @@ def _run_reference(disable_jit: bool) -> dict[str, np.ndarray]:
     return {k: np.array(v) for k, v in json.loads(res.stdout).items()}
 
 
+@pytest.mark.slow
 def test_compiled_kernels_equal_the_plain_interpreter_run() -> None:
     """Speed never changes results: the numba-compiled (parallel) path and the same source run
     by the plain Python interpreter (NUMBA_DISABLE_JIT=1) agree to 1e-9 over 400 steps."""
@@ -170,13 +171,13 @@ def test_serial_and_parallel_kernels_agree_bitwise() -> None:
 
     envs = gym.make_vec("agv_env/SineHeading-v0", num_envs=64, action_mode="voltage")
     envs.reset(seed=0)
-    core = envs.unwrapped._core
+    core = envs.unwrapped.core
     s0 = core.S.copy()
     actions = np.random.default_rng(2).uniform(-1, 1, (64, 2))
     outs = []
     for kernel in (K.step_serial, K.step_parallel):
         core.S[:] = s0
-        kernel(core.S, core.P, core.bank, core.meta, core._c, actions, core._no_skip, core.obs, core.out,
+        kernel(core.S, core.P, core.bank, core.meta, core.kernel_config, actions, core.no_skip, core.obs, core.out,
                core.flags)
         outs.append((core.S.copy(), core.obs.copy(), core.out.copy()))
     for a, b in zip(*outs):
@@ -237,8 +238,8 @@ def test_termination_reasons_in_vector_env_and_sb3_adapter() -> None:
     sb3.reset()
     for t in range(400):
         if t == 5:
-            envs.unwrapped._core.S[2, L.S_VX] = np.nan
-            sb3._core.S[2, L.S_VX] = np.nan
+            envs.unwrapped.core.S[2, L.S_VX] = np.nan
+            sb3.core.S[2, L.S_VX] = np.nan
         _, _, terminated, _, infos = envs.step(actions)
         sb3.step_async(actions)
         _, _, dones, sb3_infos = sb3.step_wait()

@@ -14,7 +14,7 @@ from controllers import PID, STSMC
 from controllers.tuning import BOUNDS, population_costs, rollout_costs, tune
 from train.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_rollout_costs_rank_good_and_unstable_gains() -> None:
@@ -33,6 +33,7 @@ def test_population_costs_validates_the_controller_name() -> None:
         population_costs("lqr", np.zeros((2, 3)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["ga", "pso"])
 def test_tune_small_population_improves_and_respects_bounds(method: str) -> None:
     seen = []
@@ -57,6 +58,7 @@ def test_tune_shared_gains_and_bad_arguments() -> None:
         tune("stsmc", "ga", shared_gains=True)
 
 
+@pytest.mark.slow
 def test_agv_tune_cli_writes_json_with_history_command_and_seed(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "gains.json"
     argv = ["tune", "--controller", "stsmc", "--method", "pso", "--pop", "4", "--gens", "2", "--seed", "3",

@@ -105,6 +105,7 @@ def test_driving_straight_past_nobody_is_no_collision() -> None:
     assert truncated and not terminated and info["termination"] == "" and info["gap"] == GAP_RANGE
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("env_id", IDS)
 @pytest.mark.parametrize("policy", ["stsmc", "ppo"])
 def test_stsmc_default_and_shipped_ppo_drive_20_s(env_id: str, policy: str) -> None:
@@ -165,7 +166,7 @@ def test_the_agv_is_a_highway_env_vehicle_whose_state_is_the_core() -> None:
     t0 = info["t"]
     ego.act(np.zeros(2))
     ego.step(0.05)  # highway-env's interface: whole control periods of the core
-    assert u._core.info[0, L.I_T] == pytest.approx(t0 + 0.05)
+    assert u.core.info[0, L.I_T] == pytest.approx(t0 + 0.05)
     lane = u.road.network.get_lane(ego.lane_index)
     assert abs(lane.local_coordinates(ego.position)[1]) < 2.5  # its own lane, found without a search
 
@@ -221,7 +222,7 @@ def test_bad_keywords_name_the_key_and_the_choices() -> None:
         gym.make("agv_env/Racetrack-v0", vehicles_count=-1)
     with pytest.raises(ValueError, match=r"highway_config: 'action'.*valid keys"):
         gym.make("agv_env/HighwayLaneKeeping-v0", highway_config={"action": {}})
-    with pytest.raises(ValueError, match="initial_lane_id must be None or an integer in \\[0, 2\\]"):
+    with pytest.raises(ValueError, match="initial_lane_id must be an integer in \\[0, 2\\]"):
         gym.make("agv_env/Highway-v0", initial_lane_id=3)
     with pytest.raises(ValueError, match="unknown speed_profile"):
         gym.make("agv_env/Racetrack-v0", speed_profile="fast")
@@ -260,7 +261,7 @@ def test_agv_train_bench_and_play_accept_highway_ids(tmp_path: Path) -> None:
     import csv
 
     from train.cli import main
-    from train.ppo import load_policy
+    from train.trained import load_policy
 
     out = tmp_path / "runs"
     assert main(["train", "--scenario", "agv_env/Highway-v0", "--total-timesteps", "256", "--n-envs", "2",

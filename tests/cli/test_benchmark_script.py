@@ -9,10 +9,12 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.slow
 def test_bench_env_quick_writes_json_and_png(tmp_path: Path) -> None:
     res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_env.py"), "--quick", "--out", str(tmp_path),
                           "--scaling", "1", "16"], capture_output=True, text=True, timeout=600, check=True)
@@ -46,6 +48,7 @@ def test_make_vec_sync_mode_wraps_single_envs_alike() -> None:
     np.testing.assert_array_equal(sync.step(a)[0], native.step(a)[0])
 
 
+@pytest.mark.slow
 def test_controller_report_smoke(tmp_path: Path) -> None:
     res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "controller_report.py"), "--horizon", "1",
                           "--presets", "default", "--seeds", "2", "--out", str(tmp_path)], capture_output=True,
@@ -64,6 +67,7 @@ def test_render_frames_writes_pngs(tmp_path: Path) -> None:
     assert (tmp_path / "random_roads.png").stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_bench_highway_quick_prints_both_envs_of_every_row(tmp_path: Path) -> None:
     res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_highway.py"), "--quick", "--out",
                           str(tmp_path)], capture_output=True, text=True, timeout=600, check=True)
@@ -77,6 +81,7 @@ def test_bench_highway_quick_prints_both_envs_of_every_row(tmp_path: Path) -> No
     assert all(r["sim_s_per_s"] > 0 and r["anchor_sim_s_per_s"] > 0 for r in data["rows"])
 
 
+@pytest.mark.slow
 def test_fuzz_sample_finds_nothing_on_every_id_and_mode(tmp_path: Path) -> None:
     res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "fuzz.py"), "--steps", "40000", "--out",
                           str(tmp_path)], capture_output=True, text=True, timeout=600)

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from train.cli import main
-from train.ppo import SHIPPED_FILES
+from train.trained import SHIPPED_FILES
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SMALL = ["--n-envs", "8", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2", "--horizon", "2",
          "--eval-episodes", "2", "--no-progress-bar"]
 
@@ -26,6 +26,7 @@ def _run_dir(out: Path) -> Path:
     return run
 
 
+@pytest.mark.slow
 def test_ppo_smoke_run_saves_loads_and_predicts(tmp_path: Path) -> None:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
@@ -56,7 +57,7 @@ def test_ppo_smoke_run_saves_loads_and_predicts(tmp_path: Path) -> None:
     assert action.shape == (2, 2) and np.all(np.isfinite(action))
     # the loaded policy normalizes inside: on raw observations it acts as SB3 does on normalized ones
     from agv_env.evaluation import rollout
-    from train.ppo import load_policy
+    from train.trained import load_policy
 
     policy = load_policy(run)
     raw = venv.get_original_obs()
@@ -80,7 +81,6 @@ def test_train_rejects_bad_arguments(tmp_path: Path) -> None:
     assert not [p for p in tmp_path.iterdir() if p.is_dir()]  # no run folder was started
 
 
-@pytest.mark.slow
 def _start_run(tmp_path: Path, min_checkpoint: int) -> tuple[subprocess.Popen[bytes], int | None]:
     """Start an 8192-step training run; return once it has a checkpoint of at least
     ``min_checkpoint`` steps (with that count), or after 120 s (with None)."""
@@ -101,6 +101,7 @@ def _start_run(tmp_path: Path, min_checkpoint: int) -> tuple[subprocess.Popen[by
     return proc, None
 
 
+@pytest.mark.slow
 def test_sigkilled_run_resumes_to_the_requested_timesteps(tmp_path: Path) -> None:
     proc, latest = _start_run(tmp_path, 1024)
     os.kill(proc.pid, signal.SIGKILL)
@@ -127,7 +128,7 @@ def test_default_policy_loads_offline_and_predicts_like_sb3(mode: str) -> None:
     from stable_baselines3 import PPO
 
     from agv_env.sb3 import TrackingVecEnv
-    from train.ppo import POLICIES_DIR, load_default_policy
+    from train.trained import POLICIES_DIR, load_default_policy
 
     policy = load_default_policy(action_mode=mode)
     assert policy.action_mode == mode
@@ -153,6 +154,7 @@ def test_default_policy_loads_offline_and_predicts_like_sb3(mode: str) -> None:
         load_default_policy(action_mode="ideal")
 
 
+@pytest.mark.slow
 def test_bench_train_smoke(tmp_path: Path) -> None:
     res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_train.py"), "--rollouts", "1", "--n-envs",
                           "4", "--n-steps", "32", "--batch-size", "64", "--epochs", "1", "--out", str(tmp_path)],
@@ -162,6 +164,7 @@ def test_bench_train_smoke(tmp_path: Path) -> None:
     assert data["agv_env"]["env_steps_per_s"] > 0 and data["pendulum"]["env_steps_per_s"] > 0
 
 
+@pytest.mark.slow
 def test_rl_zoo_trains_on_the_ids_with_the_shipped_hyperparams(tmp_path: Path) -> None:
     conf = ROOT / "train" / "hyperparams" / "ppo.yml"
     res = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "agv_env/RandomRoad-v0",
@@ -174,6 +177,7 @@ def test_rl_zoo_trains_on_the_ids_with_the_shipped_hyperparams(tmp_path: Path) -
     assert (run / "agv_env-RandomRoad-v0.zip").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("delay", [0.0, 0.2, 0.45])
 def test_sigint_at_any_moment_resumes_to_the_requested_timesteps(tmp_path: Path, delay: float) -> None:
     proc, _ = _start_run(tmp_path, 0)

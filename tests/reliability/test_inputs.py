@@ -63,8 +63,8 @@ def test_policies_load_from_outside_the_package_only_on_request(monkeypatch: pyt
                                                                 tmp_path: Path) -> None:
     from stable_baselines3 import PPO
 
-    from train import ppo as P
-    from train.bench import make_controller
+    from train import trained as P
+    from train.registry import make_controller
 
     loaded: list[Path] = []
     real = PPO.load

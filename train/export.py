@@ -1,0 +1,28 @@
+"""``agv export``: copy a finished run's policy files (``model.zip``, ``vecnormalize.pkl``,
+``args.json``, ``training.json``, ``curve.png``) into a folder, e.g. ``train/policies/voltage`` to
+ship it as the default policy of its action mode.
+
+    agv export runs/<run> train/policies/voltage
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("run_dir", help="a finished agv train run folder")
+    ap.add_argument("dest", help="folder to copy model.zip, vecnormalize.pkl, args.json, training.json and "
+                    "curve.png to")
+
+
+def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
+    from train.trained import export_policy
+
+    try:
+        print(f"exported -> {export_policy(ns.run_dir, ns.dest)}")
+    except ValueError as exc:
+        print(f"agv export: error: {exc}", file=sys.stderr)
+        return 2
+    return 0

@@ -1,0 +1,134 @@
+"""The benchmark's statistics, as RL evaluation now expects (rliable, Agarwal et al. 2021):
+interquartile means (IQM), 95 % stratified-bootstrap confidence intervals and probabilities of
+improvement, over (runs x tasks) score matrices whose runs are seeds and whose tasks are the
+parameter sets (the bootstrap's strata). Lower scores are better for every metric.
+
+>>> import numpy as np
+>>> iqm_ci(np.arange(1.0, 9.0).reshape(4, 2), reps=200)[0]  # drops 2 values at each end
+4.5
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from train.registry import REFERENCE
+
+__all__ = ["BOOTSTRAP_REPS", "STAT_METRICS", "improvement", "iqm_ci", "iqms", "probability_of_improvement",
+           "score_matrix", "statistics"]
+
+BOOTSTRAP_REPS = 2000
+STAT_METRICS = ("lateral_score", "heading_rms", "speed_rms", "steer_tv")
+
+
+def score_matrix(rows: list[dict[str, Any]], key: str, params: Sequence[str]) -> np.ndarray:
+    """(runs, tasks) scores of ``key``: runs the seeds (sorted), tasks ``params`` in that order
+    (rliable's layout)."""
+    cols = [[r[key] for r in sorted((r for r in rows if r["params"] == p), key=lambda r: r["seed"])] for p in params]
+    return np.asarray(cols, dtype=float).T
+
+
+def _bootstrap(scores: Any, func: Callable[..., np.ndarray], reps: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """rliable's stratified bootstrap (runs resampled within each task): point estimates and the
+    95 % percentile CI, (2, k)."""
+    import warnings
+
+    from rliable import library as rly
+
+    with warnings.catch_warnings():  # arch deprecates the RandomState rliable passes; it is still honoured
+        warnings.simplefilter("ignore", FutureWarning)
+        point, ci = rly.get_interval_estimates({"x": scores}, func, reps=reps,
+                                               random_state=np.random.RandomState(seed))
+    return np.asarray(point["x"], dtype=float), np.asarray(ci["x"], dtype=float).reshape(2, -1)
+
+
+def iqms(scores: np.ndarray) -> np.ndarray:
+    """IQM over runs and tasks of each metric of a (runs, tasks, metrics) array: rliable's
+    ``aggregate_iqm``, i.e. scipy's ``trim_mean(x, 0.25)``, by the same arithmetic (cut
+    int(n / 4) values at each end, average the rest) without scipy's per-call overhead, which
+    would dominate the bootstrap."""
+    flat = np.sort(scores.reshape(-1, scores.shape[-1]), axis=0)
+    cut = int(0.25 * flat.shape[0])
+    return flat[cut:flat.shape[0] - cut].mean(axis=0)
+
+
+def iqm_ci(scores: np.ndarray, reps: int = BOOTSTRAP_REPS, seed: int = 0) -> tuple[float, float, float]:
+    """IQM of a (runs, tasks) score matrix and its 95 % stratified-bootstrap CI (rliable)."""
+    point, ci = _bootstrap(scores[..., None], iqms, reps, seed)
+    return float(point[0]), float(ci[0, 0]), float(ci[1, 0])
+
+
+def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """P(X < Y) + P(X = Y) / 2 per task, averaged over tasks, for lower-is-better (runs, tasks)
+    scores: rliable's ``probability_of_improvement`` (the Mann-Whitney U statistic over the number
+    of pairs) on negated scores, in closed form over all pairs so a bootstrap replicate is cheap."""
+    less = (x[:, None, :] < y[None, :, :]).mean(axis=(0, 1))
+    ties = (x[:, None, :] == y[None, :, :]).mean(axis=(0, 1))
+    return np.array([float(np.mean(less + 0.5 * ties))])
+
+
+def improvement(x: np.ndarray, y: np.ndarray, reps: int = BOOTSTRAP_REPS, seed: int = 0) -> tuple[float, float, float]:
+    """P(X better than Y) for lower-is-better (runs, tasks) scores, averaged over tasks, with its
+    95 % stratified-bootstrap CI (rliable, X's and Y's runs resampled independently)."""
+    point, ci = _bootstrap([x, y], probability_of_improvement, reps, seed)
+    return float(point[0]), float(ci[0, 0]), float(ci[1, 0])
+
+
+def _mean_metrics(scores: np.ndarray) -> np.ndarray:
+    """IQM of every metric but the last; the last (success, 0/1) is a plain mean, the rate."""
+    return np.append(iqms(scores[..., :-1]), np.mean(scores[..., -1]))
+
+
+def statistics(rows: list[dict[str, Any]], reps: int = BOOTSTRAP_REPS, reference: str = REFERENCE,
+               learned: str = "ppo") -> dict[str, Any]:
+    """The benchmark's statistics from its tidy episode rows (keys ``mode``, ``scenario``,
+    ``controller``, ``params``, ``seed``, the metrics of :data:`STAT_METRICS` and ``success``).
+
+    :return: ``per_scenario``: per mode, scenario and controller the IQM and 95 % CI of every
+        metric of :data:`STAT_METRICS` and the success rate with its CI (one stratified bootstrap
+        for all); ``improvement``: ``learned``'s probability of improvement on each other
+        controller (lateral score) with its CI; ``aggregate``: per controller the IQM and CI over
+        scenarios of the lateral score normalized per (scenario, parameter set) by
+        ``reference``'s median there, and its success rate
+    """
+    out: dict[str, Any] = {"per_scenario": [], "improvement": [], "aggregate": []}
+    for mode in sorted({r["mode"] for r in rows}):
+        mrows = [r for r in rows if r["mode"] == mode]
+        controllers = list(dict.fromkeys(r["controller"] for r in mrows))
+        scenarios = list(dict.fromkeys(r["scenario"] for r in mrows))
+        params = list(dict.fromkeys(r["params"] for r in mrows))
+        normalized: dict[str, list[np.ndarray]] = {c: [] for c in controllers}
+        for scenario in scenarios:
+            srows = [r for r in mrows if r["scenario"] == scenario]
+            mats = {c: np.stack([score_matrix([r for r in srows if r["controller"] == c], k, params)
+                                 for k in (*STAT_METRICS, "success")], axis=-1) for c in controllers}
+            for c in controllers:
+                point, ci = _bootstrap(mats[c], _mean_metrics, reps, 0)
+                entry: dict[str, Any] = {"mode": mode, "scenario": scenario, "controller": c,
+                                         "episodes": int(mats[c][..., 0].size)}
+                for k, key in enumerate(STAT_METRICS):
+                    entry[key] = {"iqm": point[k], "ci_low": ci[0, k], "ci_high": ci[1, k]}
+                entry["success"] = {"rate": point[-1], "ci_low": ci[0, -1], "ci_high": ci[1, -1]}
+                out["per_scenario"].append(entry)
+            lateral = {c: mats[c][..., 0] for c in controllers}
+            if reference in lateral:
+                ref = np.median(lateral[reference], axis=0)  # per task
+                for c in controllers:
+                    normalized[c].append(lateral[c] / np.maximum(ref, 1e-9))
+            if learned in lateral:
+                for c in controllers:
+                    if c != learned:
+                        pt, lo, hi = improvement(lateral[learned], lateral[c], reps)
+                        out["improvement"].append({"mode": mode, "scenario": scenario, "versus": c,
+                                                   "probability": pt, "ci_low": lo, "ci_high": hi})
+        for c in controllers:
+            if normalized[c]:
+                pt, lo, hi = iqm_ci(np.concatenate(normalized[c], axis=1), reps)
+                out["aggregate"].append({"mode": mode, "controller": c, "normalized_lateral_score":
+                                         {"iqm": pt, "ci_low": lo, "ci_high": hi},
+                                         "success_rate": float(np.mean([r["success"] for r in mrows
+                                                                        if r["controller"] == c]))})
+    return out

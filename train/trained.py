@@ -1,0 +1,118 @@
+"""Trained policies as predictors: an SB3 model with its observation normalization inside,
+behind the controllers' ``predict`` protocol, loaded from a run folder or from the policies
+shipped with the package (``train/policies/<mode>/``), and ``agv export``.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agv_env.files import atomic_path
+
+__all__ = ["POLICIES_DIR", "SHIPPED_FILES", "TrainedPolicy", "default_policy_modes", "export_policy",
+           "load_default_policy", "load_policy"]
+
+
+class TrainedPolicy:
+    """A trained PPO policy with its observation normalization inside, behind the controllers'
+    ``predict`` protocol: raw env observations in, actions out, so every rollout code treats it
+    like STSMC (``agv_env.evaluation.rollout``, SB3's ``evaluate_policy``).
+
+    :param model: the SB3 model
+    :param normalization: the run's VecNormalize (its statistics; None: no normalization)
+    :param action_mode: the action mode it was trained for
+    """
+
+    def __init__(self, model: Any, normalization: Any, action_mode: str) -> None:
+        self.model = model
+        self.normalization = normalization
+        self.action_mode = action_mode
+
+    def normalize(self, observation: np.ndarray) -> np.ndarray:
+        """VecNormalize's own transform of raw observations.
+
+        A policy trained on the core envs' 19 fields reads the first 19 of a longer observation
+        (the highway ids' add ``gap`` and ``closing_speed`` after the same 19)."""
+        obs = np.asarray(observation, dtype=np.float32)
+        dim = int(self.model.observation_space.shape[0])
+        if obs.shape[-1] > dim:
+            obs = obs[..., :dim]
+        elif obs.shape[-1] < dim:
+            raise ValueError(f"this policy reads {dim} observation fields, got {obs.shape[-1]}")
+        return obs if self.normalization is None else self.normalization.normalize_obs(obs)
+
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """Actions for single ``(19,)`` or batched ``(n, 19)`` raw observations (longer ones: see
+        :meth:`normalize`)."""
+        obs = np.asarray(observation)
+        if not np.all(np.isfinite(obs)):
+            raise ValueError("observation contains non-finite values")
+        return self.model.predict(self.normalize(obs), state=state, episode_start=episode_start,
+                                  deterministic=deterministic)
+
+
+def load_policy(path: str | Path) -> TrainedPolicy:
+    """A :class:`TrainedPolicy` from a run folder (its final ``model.zip`` and
+    ``vecnormalize.pkl``) or from a folder holding those two files. Loads on CPU, no network.
+    Loading a model zip unpickles it: load only files you trust."""
+    from stable_baselines3 import PPO
+
+    folder = Path(path)
+    model_path, stats_path = folder / "model.zip", folder / "vecnormalize.pkl"
+    if not model_path.is_file():
+        raise ValueError(f"no model.zip in {str(folder)!r} (a run folder or a folder with model.zip and "
+                         "vecnormalize.pkl)")
+    model = PPO.load(model_path, device="cpu")
+    stats = None
+    if stats_path.is_file():
+        with open(stats_path, "rb") as fh:
+            stats = pickle.load(fh)  # VecNormalize pickles itself without its venv
+    mode = "voltage"
+    args_file = folder / "args.json"
+    if args_file.is_file():
+        mode = json.loads(args_file.read_text()).get("action_mode", mode)
+    return TrainedPolicy(model, stats, mode)
+
+
+POLICIES_DIR = Path(__file__).parent / "policies"
+SHIPPED_FILES = ("model.zip", "vecnormalize.pkl", "args.json", "training.json", "curve.png")
+
+
+def default_policy_modes() -> tuple[str, ...]:
+    """The action modes a default policy ships for."""
+    return tuple(sorted(p.name for p in POLICIES_DIR.iterdir() if (p / "model.zip").is_file())) \
+        if POLICIES_DIR.is_dir() else ()
+
+
+def load_default_policy(action_mode: str = "voltage") -> TrainedPolicy:
+    """The shipped PPO policy for ``action_mode`` (trained by ``agv train``; its command, seed,
+    wall time, machine and learning curve lie beside it in ``train/policies/<mode>/``), as a
+    predictor with the controllers' ``predict``. CPU only, no network.
+
+    :param action_mode: ``"voltage"`` or ``"setpoint"``
+    """
+    modes = default_policy_modes()
+    if action_mode not in modes:
+        raise ValueError(f"no default policy for action_mode {action_mode!r}; shipped: {', '.join(modes) or 'none'}")
+    return load_policy(POLICIES_DIR / action_mode)
+
+
+def export_policy(run_dir: str | Path, dest: str | Path) -> Path:
+    """Copy a finished run's :data:`SHIPPED_FILES` into ``dest`` (each atomically), e.g.
+    ``train/policies/voltage`` to ship it as the default policy of its mode."""
+    src, out = Path(run_dir), Path(dest)
+    missing = [f for f in SHIPPED_FILES if not (src / f).is_file()]
+    if missing:
+        raise ValueError(f"{str(src)!r} is not a finished run: missing {', '.join(missing)}")
+    out.mkdir(parents=True, exist_ok=True)
+    for name in SHIPPED_FILES:
+        with atomic_path(out / name) as tmp:
+            shutil.copyfile(src / name, tmp)
+    return out
