@@ -2,22 +2,24 @@
 #   make bench  - the main job: agv bench (every controller, PPO included, on every scenario) on
 #                 shipped defaults, into benchmarks/results/bench/ (replaced on each run), the
 #                 same on the highway-env ids into benchmarks/results/bench_highway/, and
-#                 agv reproduce (the thesis's tables) into benchmarks/results/reproduce/
-#   make test   - the test suite (ruff, mypy, pytest)
-# and: make perf (the speed benchmarks), make reproduce (the thesis's tables)
+#                 agv reproduce (the thesis's tables) into benchmarks/results/reproduce/; then
+#                 their tables and plots into docs/results/ and README's headline table
+#   make test   - everything: ruff, mypy, the docs build (strict) and the whole pytest suite
+# and: make test-fast (unit tests only), make perf (the speed benchmarks, published into
+# docs/results/perf/), make docs (the site into site/), make reproduce (the thesis's tables)
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: bench perf reproduce test lint install aot clean
+.PHONY: bench perf reproduce test test-fast lint docs install aot clean
 
 $(STAMP): pyproject.toml setup.py Makefile
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	# torch first, pinned: the CPU build on this machine's disk (a range would fetch a CUDA build)
 	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e ".[tune,sb3,train,zoo,highway,bench,dev]"
+	$(BIN)/pip install -q -e ".[tune,sb3,train,zoo,highway,bench,dev,docs]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -32,6 +34,7 @@ bench: $(STAMP) aot
 	$(BIN)/agv bench --out benchmarks/results/bench --force
 	$(BIN)/agv bench --scenarios $(HIGHWAY_IDS) --no-heatmap --out benchmarks/results/bench_highway --force
 	$(BIN)/agv reproduce --out benchmarks/results/reproduce --force --quiet
+	$(BIN)/python benchmarks/publish.py bench
 
 reproduce: $(STAMP)
 	$(BIN)/agv reproduce --out benchmarks/results/reproduce --force
@@ -42,14 +45,23 @@ perf: $(STAMP) aot
 	$(BIN)/python benchmarks/controller_report.py
 	$(BIN)/python benchmarks/bench_train.py
 	$(BIN)/python benchmarks/bench_highway.py
+	$(BIN)/python benchmarks/publish.py perf
 
 lint: $(STAMP)
 	$(BIN)/ruff check agv_env controllers train tests benchmarks setup.py
 	$(BIN)/mypy
 	$(BIN)/mypy setup.py
 
-test: $(STAMP) aot lint
+# the documentation site; --strict turns a broken link, anchor or API reference into an error
+docs: $(STAMP)
+	$(BIN)/mkdocs build --strict --quiet --site-dir site
+
+test: $(STAMP) aot lint docs
 	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -q
 
+# the inner loop: unit tests only (no training runs, kill tests or end-to-end benchmark runs)
+test-fast: $(STAMP) aot
+	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -q -m "not slow"
+
 clean:
-	rm -rf $(VENV) build *.egg-info agv_env/_aot.*.so
+	rm -rf $(VENV) build site *.egg-info agv_env/_aot.*.so

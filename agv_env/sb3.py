@@ -31,7 +31,7 @@ class TrackingVecEnv(VecEnv):
     """``num_envs`` vehicles for SB3 (PPO with ``VecNormalize``), stepped by one kernel.
 
     :param num_envs: number of vehicles
-    :param full_info: give every step's info dict all the single env's fields (costs ~2 us per
+    :param full_info: give every step's info dict all the single env's fields (a Python dict per
         sub-env per step); otherwise only the terminal keys SB3 needs
     :param kwargs: the keyword arguments of :class:`agv_env.envs.TrackingEnv`
     """

@@ -44,6 +44,7 @@ def _module(name: str) -> Any:
     spec = importlib.util.spec_from_file_location(name, Path(__file__).parent / f"{name}.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up while the class is built
     spec.loader.exec_module(module)
     return module
 
@@ -100,10 +101,14 @@ def publish_bench() -> list[Path]:
               folders["bench_highway"] / "summary.md", folders["reproduce"] / "reproduction.md"])
     written = []
     for name, patterns in BENCH_FILES.items():
-        for pattern in patterns:
-            for src in sorted(folders[name].glob(pattern)):
-                _copy(src, DOCS / name / src.name)
-                written.append(DOCS / name / src.name)
+        copied = [src for pattern in patterns for src in sorted(folders[name].glob(pattern))]
+        for src in copied:
+            _copy(src, DOCS / name / src.name)
+            written.append(DOCS / name / src.name)
+        keep = {src.name for src in copied} | {"run.md"}
+        for old in (DOCS / name).glob("*"):  # what the last run no longer writes (a plot of a case not run)
+            if old.is_file() and old.name not in keep:
+                old.unlink()
         results = folders[name] / "results.json"
         if results.exists():
             res = json.loads(results.read_text())

@@ -134,7 +134,7 @@ def plot_heatmap(data: dict[str, Any], path: Path) -> None:
     ok = lateral[np.isfinite(lateral) & (lateral > 0)]
     lo, hi = (float(ok.min()), float(ok.max())) if ok.size else (1e-3, 1.0)
     norms = {"success": Normalize(0.0, 1.0), "lateral_rms": LogNorm(lo, max(hi, lo * 1.01))}
-    fig, axes = plt.subplots(2, len(names), figsize=(3.4 * len(names) + 1.0, 6.4), squeeze=False)
+    fig, axes = plt.subplots(2, len(names), figsize=(3.4 * len(names) + 1.5, 6.6), squeeze=False, layout="constrained")
     for row, (key, label, cmap) in enumerate((("success", "success rate", "RdYlGn"),
                                               ("lateral_rms", "lateral RMS [m]", "viridis_r"))):
         cm = matplotlib.colormaps[cmap]
@@ -153,9 +153,10 @@ def plot_heatmap(data: dict[str, Any], path: Path) -> None:
             ax.set_xticks(range(len(data["stiffness_scale"])), [f"{s:g}" for s in data["stiffness_scale"]])
             ax.set_yticks(range(len(data["mass_scale"])), [f"{s:g}" for s in data["mass_scale"]])
             ax.set_xlabel("cornering stiffness x", fontsize=8)
-            ax.set_ylabel("mass x", fontsize=8)
+            if k == 0:
+                ax.set_ylabel("mass x", fontsize=8)
             ax.set_title(f"{name}: {label}", fontsize=9)
-        fig.colorbar(im, ax=list(axes[row]), shrink=0.8, label=label)
+        fig.colorbar(im, ax=list(axes[row]), shrink=0.9, label=label)
     fig.suptitle(f"robustness on {data['scenario']} ({data['seeds']} seeds per cell; one colour scale per row)",
                  fontsize=10)
     save(fig, path)

@@ -28,7 +28,15 @@ from typing import Any
 from agv_env import ACTION_MODES, make_config, resolve_env
 from agv_env.files import write_json_atomic
 from agv_env.validation import choice, integer
-from train.checkpoints import latest_checkpoint, restore_rng_state, save_checkpoint, save_model
+from train.checkpoints import (
+    latest_checkpoint,
+    load_env_state,
+    restore_rng_state,
+    restore_snapshot,
+    save_checkpoint,
+    save_model,
+    take_snapshot,
+)
 from train.plots import plot_curve
 
 
@@ -205,19 +213,19 @@ def _callbacks(run_dir: Path, args: TrainArgs, eval_env: Any, clock: Any) -> lis
     from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
     class Checkpoint(BaseCallback):  # type: ignore[misc]
-        """At the start of a rollout (the update just done): a checkpoint every interval."""
+        """At the start of a rollout (the update just done): a snapshot in memory, which a
+        Ctrl-C saves, and a checkpoint on disk every interval."""
 
         def __init__(self) -> None:
             super().__init__()
             self.last = -1
-            self.learned = -1
+            self.snapshot: Any = None
 
         def _on_training_start(self) -> None:
-            self.last = self.learned = int(self.model.num_timesteps)
+            self.last = int(self.model.num_timesteps)
 
         def _on_rollout_start(self) -> None:
-            # the count of the steps the policy has learned from: a Ctrl-C mid-rollout saves this
-            self.learned = int(self.model.num_timesteps)
+            self.snapshot = take_snapshot(self.model)
             if self.model.num_timesteps - self.last >= args.checkpoint_every:
                 save_checkpoint(run_dir, self.model, clock())
                 self.last = int(self.model.num_timesteps)
@@ -266,8 +274,10 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
 
     # --- seeding: everything random below draws from these ---------------------------------
     set_random_seed(args.seed)  # Python, numpy, torch
-    venv = run_vec_env(args, args.n_envs)
-    venv.seed(args.seed)
+    saved = load_env_state(ckpt) if ckpt is not None else None  # a resumed run's env, mid-episode
+    venv = saved[0] if saved else run_vec_env(args, args.n_envs)
+    if saved is None:
+        venv.seed(args.seed)
     eval_raw = run_vec_env(args, args.eval_episodes)
     eval_raw.seed(EVAL_SEED)
     # ------------------------------------------------------------------------------------------
@@ -282,9 +292,13 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
                     policy_kwargs={"net_arch": list(args.net_arch)}, tensorboard_log=str(run_dir / "tb"), verbose=0)
     else:
         env = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
-        model = PPO.load(ckpt / "model.zip", env=env, device="cpu", tensorboard_log=str(run_dir / "tb"))
+        if saved:  # continue the saved episodes from the saved observation: no reset
+            for key, value in saved[1].items():
+                setattr(env, key, value)
+        model = PPO.load(ckpt / "model.zip", env=env, device="cpu", tensorboard_log=str(run_dir / "tb"),
+                         force_reset=saved is None)
         state = json.loads((ckpt / "state.json").read_text())
-        restore_rng_state(state["rng"], env)
+        restore_rng_state(state["rng"], env, envs=saved is None)
         wall0 = float(state.get("wall_s", 0.0))
     start = time.perf_counter()
 
@@ -299,10 +313,10 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
             model.learn(remaining, callback=callbacks,
                         reset_num_timesteps=ckpt is None, tb_log_name="ppo", progress_bar=args.progress_bar)
         except KeyboardInterrupt:  # Ctrl-C: keep what was learned since the last checkpoint too
-            # the rollout in progress is dropped: its steps were not learned from (the weights are
-            # those of the last update), so the count goes back to where that rollout began
-            if callbacks[0].learned >= 0:
-                model.num_timesteps = callbacks[0].learned
+            # the rollout (or update) in progress is dropped: the run goes back to its start, where
+            # the snapshot was taken, so the resumed run repeats it exactly
+            if callbacks[0].snapshot is not None:
+                restore_snapshot(model, callbacks[0].snapshot)
             save_checkpoint(run_dir, model, clock())
             raise
     save_checkpoint(run_dir, model, clock())
@@ -313,12 +327,17 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
 
 
 def training_record(args: TrainArgs, model: Any, wall_s: float, resumed: bool, command: str | None) -> dict[str, Any]:
-    """What produced a run: the command, seed, timesteps, wall time and the machine."""
+    """What produced a run: the command, seed, timesteps, wall time, the machine and the versions
+    of Python, torch, stable-baselines3, numpy, gymnasium and this package."""
     import os
     import platform
 
+    import gymnasium
+    import numpy as np
     import stable_baselines3
     import torch
+
+    import agv_env
 
     return {"command": command,
             "args": dataclasses.asdict(args), "seed": args.seed, "num_timesteps": int(model.num_timesteps),
@@ -326,7 +345,8 @@ def training_record(args: TrainArgs, model: Any, wall_s: float, resumed: bool, c
             "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                         "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
                         "python": platform.python_version(), "torch": torch.__version__,
-                        "stable_baselines3": stable_baselines3.__version__},
+                        "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__,
+                        "gymnasium": gymnasium.__version__, "agv_env": agv_env.__version__},
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
 

@@ -10,7 +10,8 @@ parameter sets (the bootstrap's strata). Lower scores are better for every metri
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import contextlib
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -18,7 +19,7 @@ import numpy as np
 from train.registry import REFERENCE
 
 __all__ = ["BOOTSTRAP_REPS", "STAT_METRICS", "improvement", "iqm_ci", "iqms", "probability_of_improvement",
-           "score_matrix", "statistics"]
+           "score_matrix", "seeded_global_numpy", "statistics"]
 
 BOOTSTRAP_REPS = 2000
 STAT_METRICS = ("lateral_score", "heading_rms", "speed_rms", "steer_tv")
@@ -31,15 +32,30 @@ def score_matrix(rows: list[dict[str, Any]], key: str, params: Sequence[str]) ->
     return np.asarray(cols, dtype=float).T
 
 
+@contextlib.contextmanager
+def seeded_global_numpy(seed: int) -> Iterator[None]:
+    """numpy's legacy global generator seeded with ``seed`` inside the block and put back after.
+
+    rliable's stratified bootstraps draw their resampling indices from the global
+    ``np.random.choice``, not from the ``random_state`` they are given, so without this every CI
+    would change from run to run (and with whatever drew from the global state before)."""
+    state = np.random.get_state()  # noqa: NPY002
+    np.random.seed(seed)  # noqa: NPY002
+    try:
+        yield
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+
+
 def _bootstrap(scores: Any, func: Callable[..., np.ndarray], reps: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """rliable's stratified bootstrap (runs resampled within each task): point estimates and the
-    95 % percentile CI, (2, k)."""
+    95 % percentile CI, (2, k); the same for the same inputs and ``seed``."""
     import warnings
 
     from rliable import library as rly
 
-    with warnings.catch_warnings():  # arch deprecates the RandomState rliable passes; it is still honoured
-        warnings.simplefilter("ignore", FutureWarning)
+    with warnings.catch_warnings(), seeded_global_numpy(seed):
+        warnings.simplefilter("ignore", FutureWarning)  # arch deprecates the RandomState rliable passes
         point, ci = rly.get_interval_estimates({"x": scores}, func, reps=reps,
                                                random_state=np.random.RandomState(seed))
     return np.asarray(point["x"], dtype=float), np.asarray(ci["x"], dtype=float).reshape(2, -1)

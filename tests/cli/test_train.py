@@ -81,14 +81,20 @@ def test_train_rejects_bad_arguments(tmp_path: Path) -> None:
     assert not [p for p in tmp_path.iterdir() if p.is_dir()]  # no run folder was started
 
 
+CONFIG = {"total_timesteps": 8192, "n_envs": 8, "n_steps": 64, "batch_size": 256, "n_epochs": 2, "horizon": 2.0,
+          "checkpoint_every": 512, "eval_every": 4096, "eval_episodes": 2, "progress_bar": False}
+
+
+def _config(tmp_path: Path) -> Path:
+    cfg = tmp_path / "run.json"
+    cfg.write_text(json.dumps({**CONFIG, "out": str(tmp_path / "runs")}))
+    return cfg
+
+
 def _start_run(tmp_path: Path, min_checkpoint: int) -> tuple[subprocess.Popen[bytes], int | None]:
     """Start an 8192-step training run; return once it has a checkpoint of at least
     ``min_checkpoint`` steps (with that count), or after 120 s (with None)."""
-    cfg = tmp_path / "run.json"
-    cfg.write_text(json.dumps({"total_timesteps": 8192, "n_envs": 8, "n_steps": 64, "batch_size": 256,
-                               "n_epochs": 2, "horizon": 2.0, "checkpoint_every": 512, "eval_every": 4096,
-                               "eval_episodes": 2, "progress_bar": False, "out": str(tmp_path / "runs")}))
-    cmd = [sys.executable, "-m", "train.cli", "train", "--config", str(cfg)]
+    cmd = [sys.executable, "-m", "train.cli", "train", "--config", str(_config(tmp_path))]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.time() + 120
     while time.time() < deadline:
@@ -101,24 +107,85 @@ def _start_run(tmp_path: Path, min_checkpoint: int) -> tuple[subprocess.Popen[by
     return proc, None
 
 
+def _final_state(run: Path) -> dict[str, object]:
+    """What a finished run ends with: the policy's and the optimizer's state dicts, the model's last
+    observation, the VecNormalize statistics and every RNG state of the last checkpoint."""
+    import pickle
+
+    from stable_baselines3 import PPO
+
+    model = PPO.load(run / "model.zip", device="cpu")
+    with open(run / "vecnormalize.pkl", "rb") as fh:
+        norm = pickle.load(fh)
+    latest = json.loads((run / "latest.json").read_text())["checkpoint"]
+    rng = json.loads((run / "checkpoints" / latest / "state.json").read_text())["rng"]
+    return {"policy": model.policy.state_dict(), "optimizer": model.policy.optimizer.state_dict(),
+            "last_obs": model._last_obs, "num_timesteps": model.num_timesteps,
+            "obs_rms": (norm.obs_rms.mean, norm.obs_rms.var, norm.obs_rms.count),
+            "ret_rms": (norm.ret_rms.mean, norm.ret_rms.var, norm.ret_rms.count), "rng": rng}
+
+
+def _assert_same(a: object, b: object, where: str = "") -> None:
+    """Bit-for-bit equality of nested dicts, sequences, tensors and arrays."""
+    import torch
+
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys(), where
+        for k in a:
+            _assert_same(a[k], b[k], f"{where}/{k}")
+    elif isinstance(a, (list, tuple)):
+        assert isinstance(b, (list, tuple)) and len(a) == len(b), where
+        for k, (x, y) in enumerate(zip(a, b)):
+            _assert_same(x, y, f"{where}[{k}]")
+    elif isinstance(a, torch.Tensor):
+        assert torch.equal(a, b), where
+    elif isinstance(a, np.ndarray):
+        np.testing.assert_array_equal(a, b, err_msg=where)
+    else:
+        assert a == b, where
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    """The final state of the 8192-step run of :data:`CONFIG`, left uninterrupted."""
+    tmp = tmp_path_factory.mktemp("uninterrupted")
+    subprocess.run([sys.executable, "-m", "train.cli", "train", "--config", str(_config(tmp))], cwd=ROOT,
+                   check=True, capture_output=True, timeout=600)
+    return _final_state(_run_dir(tmp / "runs"))
+
+
 @pytest.mark.slow
-def test_sigkilled_run_resumes_to_the_requested_timesteps(tmp_path: Path) -> None:
+def test_same_seed_and_config_retrain_to_the_same_weights(tmp_path: Path, uninterrupted: dict[str, object]) -> None:
+    subprocess.run([sys.executable, "-m", "train.cli", "train", "--config", str(_config(tmp_path))], cwd=ROOT,
+                   check=True, capture_output=True, timeout=600)
+    _assert_same(_final_state(_run_dir(tmp_path / "runs")), uninterrupted)
+
+
+@pytest.mark.slow
+def test_sigkilled_run_resumes_bit_for_bit_like_the_uninterrupted_one(tmp_path: Path,
+                                                                      uninterrupted: dict[str, object]) -> None:
+    start = time.perf_counter()
     proc, latest = _start_run(tmp_path, 1024)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert latest is not None and latest < 8192, "the run ended before it could be killed"
     run = _run_dir(tmp_path / "runs")
     assert not (run / "model.zip").exists()  # killed before the end
+    killed_at = json.loads((run / "checkpoints" / f"{latest:012d}" / "state.json").read_text())["wall_s"]
     res = subprocess.run([sys.executable, "-m", "train.cli", "train", "--resume", str(run)], cwd=ROOT,
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
+    elapsed = time.perf_counter() - start
     assert json.loads((run / "latest.json").read_text())["num_timesteps"] == 8192
     from stable_baselines3 import PPO
 
     assert PPO.load(run / "model.zip", device="cpu").num_timesteps == 8192
     assert len(list((run / "checkpoints").iterdir())) <= 2
     record = json.loads((run / "training.json").read_text())
-    assert record["resumed"] and record["wall_s"] > 0  # the wall time of both sessions
+    # the wall time of both sessions: past what the killed one had reached, within the real time
+    assert record["resumed"] and killed_at < record["wall_s"] < elapsed
+    # weights, optimizer state, last observation, VecNormalize statistics and RNG states
+    _assert_same(_final_state(run), uninterrupted)
 
 
 @pytest.mark.parametrize("mode", ["voltage", "setpoint"])
@@ -179,7 +246,8 @@ def test_rl_zoo_trains_on_the_ids_with_the_shipped_hyperparams(tmp_path: Path) -
 
 @pytest.mark.slow
 @pytest.mark.parametrize("delay", [0.0, 0.2, 0.45])
-def test_sigint_at_any_moment_resumes_to_the_requested_timesteps(tmp_path: Path, delay: float) -> None:
+def test_sigint_at_any_moment_resumes_to_the_requested_timesteps(tmp_path: Path, delay: float,
+                                                                uninterrupted: dict[str, object]) -> None:
     proc, _ = _start_run(tmp_path, 0)
     time.sleep(delay)  # somewhere inside a rollout or an update
     os.kill(proc.pid, signal.SIGINT)
@@ -196,3 +264,4 @@ def test_sigint_at_any_moment_resumes_to_the_requested_timesteps(tmp_path: Path,
 
     assert json.loads((run / "latest.json").read_text())["num_timesteps"] == 8192
     assert PPO.load(run / "model.zip", device="cpu").num_timesteps == 8192
+    _assert_same(_final_state(run), uninterrupted)  # the interrupted rollout repeated exactly

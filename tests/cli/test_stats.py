@@ -1,0 +1,171 @@
+"""The benchmark's statistics against rliable's own functions, on (runs x tasks) matrices built
+by hand from a ``results.csv`` of known rows; and the report's tables read back against the CSV.
+
+The rows give every parameter set (task) its own scale, so a transposed score matrix, a
+bootstrap that ignores the strata, or a normalization by the wrong median changes the numbers.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+import warnings
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from train.report import summary_table, write_csv
+from train.stats import STAT_METRICS, statistics
+
+REPS = 300
+SEEDS = 7
+PARAMS = ("thesis", "thesis_perturbed", "randomized")
+SCENARIOS = ("circle", "figure_eight")
+CONTROLLERS = ("stsmc-pso", "pid-pso", "ppo")
+
+
+def _rows() -> list[dict[str, object]]:
+    """Known episodes: per (controller, scenario, task) a scale, times seeded noise; a few failures."""
+    rng = np.random.default_rng(42)
+    rows = []
+    for c_i, c in enumerate(CONTROLLERS):
+        for s_i, s in enumerate(SCENARIOS):
+            for p_i, p in enumerate(PARAMS):
+                scale = (1 + c_i) * (1 + 3 * p_i) * (1 + s_i)  # the tasks differ by up to 7x
+                for seed in reversed(range(SEEDS)):  # out of order: the matrix must sort by seed
+                    success = not (c == "pid-pso" and seed == 3 and p == "randomized")
+                    row: dict[str, object] = {"controller": c, "mode": "voltage", "scenario": s, "params": p,
+                                              "seed": seed, "success": success}
+                    for k, key in enumerate(STAT_METRICS):
+                        row[key] = float(scale * (k + 1) * rng.uniform(0.5, 1.5))
+                    rows.append(row)
+    return rows
+
+
+def _from_csv(rows: list[dict[str, object]]) -> list[dict[str, object]]:
+    """The rows as the benchmark writes and a reader parses them."""
+    parsed = []
+    for r in csv.DictReader(io.StringIO(write_csv(rows))):
+        parsed.append({**r, "seed": int(r["seed"]), "success": r["success"] == "True",
+                       **{k: float(r[k]) for k in STAT_METRICS}})
+    return parsed
+
+
+def _matrix(rows: list[dict[str, object]], controller: str, scenario: str, key: str) -> np.ndarray:
+    """(runs = seeds, tasks = parameter sets), by hand."""
+    m = np.zeros((SEEDS, len(PARAMS)))
+    for r in rows:
+        if r["controller"] == controller and r["scenario"] == scenario:
+            m[int(r["seed"]), PARAMS.index(str(r["params"]))] = float(r[key])  # type: ignore[arg-type]
+    return m
+
+
+def _rliable_interval(scores: object, func: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """rliable's point estimates and 95 % CIs, with its resampling drawn from the global numpy
+    generator seeded as the benchmark seeds it (``np.random.seed(0)``)."""
+    from rliable import library as rly
+
+    state = np.random.get_state()  # noqa: NPY002
+    np.random.seed(0)  # noqa: NPY002
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            point, ci = rly.get_interval_estimates({"x": scores}, func, reps=REPS,
+                                                   random_state=np.random.RandomState(0))
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+    ci = np.asarray(ci["x"], dtype=float).reshape(2, -1)
+    return np.ravel(point["x"]), ci[0], ci[1]
+
+
+@pytest.fixture(scope="module")
+def case() -> tuple[list[dict[str, object]], dict[str, object]]:
+    rows = _from_csv(_rows())
+    return rows, statistics(rows, reps=REPS)
+
+
+def test_statistics_are_reproducible(case) -> None:  # type: ignore[no-untyped-def]
+    rows, res = case
+    np.random.seed(123)  # noqa: NPY002 - whatever drew from the global generator before
+    again = statistics(rows, reps=REPS)
+    assert again == res
+
+
+def test_per_scenario_iqm_and_ci_equal_rliables(case) -> None:  # type: ignore[no-untyped-def]
+    from rliable import metrics
+
+    rows, res = case
+    assert len(res["per_scenario"]) == len(CONTROLLERS) * len(SCENARIOS)
+    flagged = [{**r, "ok": float(bool(r["success"]))} for r in rows]
+    for entry in res["per_scenario"]:
+        # the metrics side by side, (runs, tasks, metrics), then success: one bootstrap for all
+        stacked = np.stack([_matrix(flagged, entry["controller"], entry["scenario"], key)
+                            for key in (*STAT_METRICS, "ok")], axis=-1)
+
+        def iqm_each(x: np.ndarray) -> np.ndarray:
+            return np.array([*(metrics.aggregate_iqm(x[..., k]) for k in range(len(STAT_METRICS))),
+                             np.mean(x[..., -1])])
+
+        point, lo, hi = _rliable_interval(stacked, iqm_each)
+        for k, key in enumerate(STAT_METRICS):
+            got = entry[key]
+            np.testing.assert_allclose([got["iqm"], got["ci_low"], got["ci_high"]], [point[k], lo[k], hi[k]],
+                                       rtol=1e-12, err_msg=f"{entry['controller']} {entry['scenario']} {key}")
+            assert point[k] == pytest.approx(sps.trim_mean(stacked[..., k].ravel(), 0.25))
+        got = entry["success"]
+        np.testing.assert_allclose([got["rate"], got["ci_low"], got["ci_high"]], [point[-1], lo[-1], hi[-1]],
+                                   rtol=1e-12)
+        assert entry["episodes"] == SEEDS * len(PARAMS)
+
+
+def test_probability_of_improvement_equals_rliables(case) -> None:  # type: ignore[no-untyped-def]
+    from rliable import metrics
+
+    rows, res = case
+    found = {(i["scenario"], i["versus"]): i for i in res["improvement"]}
+    assert set(found) == {(s, c) for s in SCENARIOS for c in CONTROLLERS if c != "ppo"}
+    for (scenario, versus), entry in found.items():
+        x = _matrix(rows, "ppo", scenario, "lateral_score")
+        y = _matrix(rows, versus, scenario, "lateral_score")
+        point, lo, hi = _rliable_interval((x, y), lambda a, b: np.array([metrics.probability_of_improvement(-a, -b)]))
+        np.testing.assert_allclose([entry["probability"], entry["ci_low"], entry["ci_high"]], [point[0], lo[0], hi[0]],
+                                   rtol=1e-12)
+    # ppo's scores are 3x stsmc-pso's on every task: it is worse nearly always
+    assert found[("circle", "stsmc-pso")]["probability"] < 0.1
+
+
+def test_aggregate_normalizes_by_the_reference_median_per_task(case) -> None:  # type: ignore[no-untyped-def]
+    from rliable import metrics
+
+    rows, res = case
+    for entry in res["aggregate"]:
+        blocks = []
+        for s in SCENARIOS:
+            ref = np.median(_matrix(rows, "stsmc-pso", s, "lateral_score"), axis=0)  # per task
+            blocks.append(_matrix(rows, entry["controller"], s, "lateral_score") / ref)
+        norm = np.concatenate(blocks, axis=1)
+        point, lo, hi = _rliable_interval(norm[..., None], lambda x: np.array([metrics.aggregate_iqm(x[..., 0])]))
+        got = entry["normalized_lateral_score"]
+        np.testing.assert_allclose([got["iqm"], got["ci_low"], got["ci_high"]], [point[0], lo[0], hi[0]], rtol=1e-12)
+        ok = [bool(r["success"]) for r in rows if r["controller"] == entry["controller"]]
+        assert entry["success_rate"] == pytest.approx(np.mean(ok))
+    by = {e["controller"]: e["normalized_lateral_score"]["iqm"] for e in res["aggregate"]}
+    assert by["stsmc-pso"] == pytest.approx(1.0, rel=0.2) and by["ppo"] > by["pid-pso"] > by["stsmc-pso"]
+
+
+def test_the_report_table_reads_back_from_results_csv(case) -> None:  # type: ignore[no-untyped-def]
+    rows, res = case
+    table = summary_table(res, "voltage")
+    for line in table.splitlines()[2:]:
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        controller, values = cells[0], cells[1:1 + len(SCENARIOS)]
+        for scenario, cell in zip(SCENARIOS, values):
+            m = re.fullmatch(r"([0-9.]+) \(([0-9]+) %\)", cell)
+            assert m, cell
+            lateral = [float(r["lateral_score"]) for r in rows  # type: ignore[arg-type]
+                       if r["controller"] == controller and r["scenario"] == scenario]
+            kept = [bool(r["success"]) for r in rows if r["controller"] == controller and r["scenario"] == scenario]
+            assert float(m.group(1)) == pytest.approx(sps.trim_mean(lateral, 0.25), abs=5e-4)
+            assert int(m.group(2)) == round(100 * np.mean(kept))
