@@ -58,10 +58,16 @@ class TrainedPolicy:
                                   deterministic=deterministic)
 
 
-def load_policy(path: str | Path) -> TrainedPolicy:
+def load_policy(path: str | Path, normalized: bool = True) -> TrainedPolicy:
     """A :class:`TrainedPolicy` from a run folder (its final ``model.zip`` and
     ``vecnormalize.pkl``) or from a folder holding those two files. Loads on CPU, no network.
-    Loading a model zip unpickles it: load only files you trust."""
+    Loading a model zip unpickles it: load only files you trust.
+
+    :param normalized: the policy was trained on normalized observations (every ``agv train``
+        run is), so ``vecnormalize.pkl`` must be there; ``False`` loads a model trained on raw
+        observations and ignores any statistics
+    :raises ValueError: no ``model.zip``, or ``normalized`` and no ``vecnormalize.pkl``
+    """
     from stable_baselines3 import PPO
 
     folder = Path(path)
@@ -69,9 +75,13 @@ def load_policy(path: str | Path) -> TrainedPolicy:
     if not model_path.is_file():
         raise ValueError(f"no model.zip in {str(folder)!r} (a run folder or a folder with model.zip and "
                          "vecnormalize.pkl)")
+    if normalized and not stats_path.is_file():
+        raise ValueError(f"no vecnormalize.pkl in {str(folder)!r}: the policy was trained on normalized observations "
+                         "and acts wrongly on raw ones; copy the run's vecnormalize.pkl beside model.zip, or pass "
+                         "normalized=False for a model trained without VecNormalize")
     model = PPO.load(model_path, device="cpu")
     stats = None
-    if stats_path.is_file():
+    if normalized:
         with open(stats_path, "rb") as fh:
             stats = pickle.load(fh)  # VecNormalize pickles itself without its venv
     mode = "voltage"

@@ -296,6 +296,8 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
         self.core.reset_rows(np.arange(self.num_envs), self._rngs, options)
         self._autoreset[:] = False
         self._trail = []
+        if self.render_mode is not None:  # the start of sub-env 0's trail, as the single env records it
+            self._record()
         return self._observations(), self._infos()
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:

@@ -71,6 +71,60 @@ def test_ppo_smoke_run_saves_loads_and_predicts(tmp_path: Path) -> None:
         load_policy(tmp_path / "missing")
 
 
+@pytest.mark.slow
+def test_saved_normalization_is_the_statistics_of_what_training_saw(tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """The VecNormalize statistics a run saves (and its policy normalizes with) are the running
+    mean and variance of the raw observations the training env produced, recomputed here from
+    a record of them, not read back from the same file."""
+    from agv_env.sb3 import TrackingVecEnv
+    from train.ppo import TrainArgs, train
+    from train.trained import load_policy
+
+    seen: list[np.ndarray] = []
+    real_reset, real_step = TrackingVecEnv.reset, TrackingVecEnv.step_wait
+
+    def reset(self):  # type: ignore[no-untyped-def]
+        obs = real_reset(self)
+        if self.num_envs == 8:  # the training env (the evaluation env has 2)
+            seen.append(obs.copy())
+        return obs
+
+    def step_wait(self):  # type: ignore[no-untyped-def]
+        out = real_step(self)
+        if self.num_envs == 8:
+            seen.append(out[0].copy())
+        return out
+
+    monkeypatch.setattr(TrackingVecEnv, "reset", reset)
+    monkeypatch.setattr(TrackingVecEnv, "step_wait", step_wait)
+    args = TrainArgs(total_timesteps=1024, n_envs=8, n_steps=64, batch_size=256, n_epochs=1, horizon=2.0,
+                     checkpoint_every=512, eval_every=512, eval_episodes=2, progress_bar=False, out=str(tmp_path))
+    run = train(args)
+    data = np.concatenate(seen).astype(np.float64)
+    assert len(data) == 8 + 1024  # the reset, then every step of every sub-env
+    # RunningMeanStd starts at mean 0, var 1, count 1e-4 and merges batches by Chan's formula
+    eps, n = 1e-4, len(data)
+    mean, var = data.mean(axis=0), data.var(axis=0)
+    want_mean = n * mean / (n + eps)
+    want_var = (eps * 1.0 + n * var + (mean**2) * eps * n / (n + eps)) / (n + eps)
+    policy = load_policy(run)
+    rms = policy.normalization.obs_rms
+    assert rms.count == pytest.approx(n + eps, abs=1e-9)
+    # (VecNormalize averages each float32 batch in float32: agreement to float32's precision)
+    np.testing.assert_allclose(rms.mean, want_mean, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(rms.var, want_var, rtol=1e-6, atol=1e-7)
+    # and the policy applies them: (obs - mean) / sqrt(var + 1e-8), clipped at 10
+    raw = data[-8:].astype(np.float32)
+    expected = np.clip((raw - want_mean) / np.sqrt(want_var + 1e-8), -10.0, 10.0)
+    np.testing.assert_allclose(policy.normalize(raw), expected, rtol=1e-5, atol=1e-5)
+    # without the statistics the policy is refused, unless asked for raw observations
+    (run / "vecnormalize.pkl").unlink()
+    with pytest.raises(ValueError, match="no vecnormalize.pkl"):
+        load_policy(run)
+    assert load_policy(run, normalized=False).normalization is None
+
+
 def test_train_rejects_bad_arguments(tmp_path: Path) -> None:
     assert main(["train", "--scenario", "moon", "--out", str(tmp_path)]) == 2
     assert main(["train", "--batch-size", "100000", "--n-envs", "2", "--n-steps", "8", "--out", str(tmp_path)]) == 2

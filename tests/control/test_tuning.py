@@ -39,7 +39,12 @@ def test_tune_small_population_improves_and_respects_bounds(method: str) -> None
     seen = []
     res = tune("pid", method, pop=6, gens=3, seed=1, progress=seen.append, horizon=4.0)
     assert [r["gen"] for r in seen] == [1, 2, 3] and res["history"] == seen
-    assert res["history"][-1]["best_so_far"] <= res["history"][0]["best"]
+    # tuning improves on its start: the best of the last generation beats the first generation's best
+    # (best_so_far alone never rises, so comparing it cannot fail), and the result is that best
+    assert res["history"][-1]["best_so_far"] < res["history"][0]["best"]
+    assert res["best_cost"] == res["history"][-1]["best_so_far"]
+    assert [r["best_so_far"] for r in res["history"]] == sorted((r["best_so_far"] for r in res["history"]),
+                                                                reverse=True)
     lo, hi = BOUNDS["pid"]
     assert all(lo[i] <= v <= hi[i] for i, v in enumerate(res["gains"].values()))
     assert set(res["gains"]) == set(PID.GAIN_NAMES) and res["evaluations"] >= 18

@@ -307,4 +307,8 @@ def test_human_mode_draws_a_window_each_step() -> None:
             break
     assert env.unwrapped._viewer is not None and not env.unwrapped._viewer.offscreen
     assert env.render() is None
+    import pygame
+
+    window = pygame.surfarray.array3d(pygame.display.get_surface()).swapaxes(0, 1)
+    assert np.all(window == [0, 150, 255], axis=-1).sum() > 100  # the reference drawn over the road
     env.close()

@@ -3,6 +3,7 @@ a start-up without numba; every way they can be missing falls back to the JIT.""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -183,6 +184,26 @@ def test_numba_disable_jit_runs_the_plain_python_kernels(monkeypatch: pytest.Mon
     assert not use and "NUMBA_DISABLE_JIT" in why
     monkeypatch.setenv(_backend.ENV_VAR, "jit")
     assert _backend.aot_status() == (False, "AGV_ENV_KERNELS=jit")
+    # and a fresh process under NUMBA_DISABLE_JIT=1 steps a single env with them: plain Python
+    # functions (no numba dispatcher), giving the compiled kernels' trajectory
+    code = textwrap.dedent("""
+        import inspect, json, sys
+        import gymnasium as gym, numpy as np
+        import agv_env
+        env = gym.make("agv_env/SineHeading-v0")
+        env.reset(seed=3)
+        step = env.unwrapped.core.kernels.step
+        obs = [env.step(np.array([0.4, -0.2], np.float32))[0].tolist() for _ in range(30)]
+        print(json.dumps({"python": inspect.isfunction(step), "kind": agv_env.kernel_status()["single_env"],
+                          "obs": obs}))
+    """)
+    env = {k: v for k, v in os.environ.items() if k != _backend.ENV_VAR}
+    plain = json.loads(subprocess.run([sys.executable, "-c", code], env={**env, "NUMBA_DISABLE_JIT": "1"},
+                                      capture_output=True, text=True, check=True, cwd=ROOT).stdout)
+    compiled = json.loads(subprocess.run([sys.executable, "-c", code], env={**env, "NUMBA_DISABLE_JIT": "0"},
+                                         capture_output=True, text=True, check=True, cwd=ROOT).stdout)
+    assert plain["python"] and plain["kind"] == "python" and not compiled["python"]
+    np.testing.assert_allclose(plain["obs"], compiled["obs"], rtol=1e-6, atol=1e-9)
 
 
 def test_bad_choice_names_the_valid_ones(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -49,12 +49,13 @@ def test_bench_killed_at_random_moments_keeps_old_or_new_results_whole(tmp_path:
     out = tmp_path / "bench"
     subprocess.run([*AGV, *BENCH, "--out", str(out)], cwd=ROOT, check=True, capture_output=True, timeout=300)
     before = _bench_folder_is_whole(out)
-    stamp = (out / "results.json").stat().st_mtime_ns
     for delay in _times(4, 0.5, 6.0, seed=1):
+        old = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in out.iterdir()}
         code = _kill_after([*AGV, *BENCH, "--out", str(out), "--force"], delay)
         assert _bench_folder_is_whole(out) == before  # the same numbers: old or new, never a mix
-        if code is None:  # killed: nothing visible changed unless the swap had happened
-            assert (out / "results.json").stat().st_mtime_ns >= stamp
+        now = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in out.iterdir()}
+        if code is None:  # killed: every file is the old one, or the swap had happened and every one is new
+            assert now == old or not set(now.values()) & set(old.values()), (old, now)
     # the killed runs' hidden work folders go with the next run
     subprocess.run([*AGV, *BENCH, "--out", str(out), "--force"], cwd=ROOT, check=True, capture_output=True,
                    timeout=300)
