@@ -120,7 +120,7 @@ def test_saved_normalization_is_the_statistics_of_what_training_saw(tmp_path: Pa
     np.testing.assert_allclose(policy.normalize(raw), expected, rtol=1e-5, atol=1e-5)
     # without the statistics the policy is refused, unless asked for raw observations
     (run / "vecnormalize.pkl").unlink()
-    with pytest.raises(ValueError, match="no vecnormalize.pkl"):
+    with pytest.raises(ValueError, match=r"no vecnormalize\.pkl"):
         load_policy(run)
     assert load_policy(run, normalized=False).normalization is None
 

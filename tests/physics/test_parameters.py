@@ -173,7 +173,8 @@ def test_full_voltage_from_rest_accelerates_at_the_current_limit() -> None:
     env = _straight(horizon=3.0)
     env.reset(seed=0, options={"speed": 0.0})
     p = env.unwrapped.params
-    kd, nd, i_d, bd = (DOCUMENTED[k][1] for k in ("torque_constant", "gear_ratio", "max_current", "viscous_friction"))
+    kd, nd, i_d, bd = (DOCUMENTED[k][1]
+                       for k in ("torque_constant", "gear_ratio", "max_current", "viscous_friction"))
     m_eff = p.mass + (DOCUMENTED["inertia"][1] * nd**2 + J_WHEELS) / RW**2
 
     def dv(t: float, v: np.ndarray) -> list[float]:
