@@ -109,8 +109,8 @@ def _motor_zoh(r: float, ind: float, kb: float, j: float, b: float, u: float, dt
 
 
 def _straight(**kwargs):  # type: ignore[no-untyped-def]
-    return gym.make("agv_env/Tracking-v0", scenario="waypoints", points=[[0.0, 0.0], [2000.0, 0.0], [4000.0, 0.0], [6000.0, 0.0]],
-                    initial_noise=0.0, **kwargs)
+    points = [[0.0, 0.0], [2000.0, 0.0], [4000.0, 0.0], [6000.0, 0.0]]
+    return gym.make("agv_env/Tracking-v0", scenario="waypoints", points=points, initial_noise=0.0, **kwargs)
 
 
 def test_each_motor_current_and_speed_follow_the_documented_motor_model() -> None:
