@@ -30,13 +30,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
+# Every file the compiled kernels are built from (the modules agv_env._kernels imports, itself
+# included; a test checks the list is complete). Their bytes make the stamp.
+from agv_env.jitcache import KERNEL_SOURCES
+
 ENV_VAR = "AGV_ENV_KERNELS"
 CHOICES = ("auto", "aot", "jit")
 AOT_MODULE = "_aot"  # agv_env._aot: the extension setup.py builds
-# Every file the compiled kernels are built from (the modules agv_env._kernels imports, itself
-# included; a test checks the list is complete). Their bytes make the stamp.
-KERNEL_SOURCES = ("_kernels.py", "actuators.py", "dynamics.py", "layout.py", "params.py", "roads.py", "validation.py")
-
 __all__ = ["AOT_MODULE", "CHOICES", "ENV_VAR", "KERNEL_SOURCES", "Kernels", "aot_status", "kernel_status", "kernels",
            "source_stamp"]
 
@@ -119,6 +119,10 @@ def kernels(parallel: bool) -> Kernels:
             return Kernels(m.step, m.init, m.build_road, "aot")
         if _choice() == "aot":
             raise RuntimeError(f"{ENV_VAR}=aot, but the ahead-of-time kernels cannot be used: {why}")
+    from agv_env.jitcache import clear_stale
+
+    folder = Path(__file__).parent
+    clear_stale(folder, [folder / name for name in KERNEL_SOURCES])  # before numba loads any cached kernel
     from agv_env import _kernels as K  # imports numba
 
     return Kernels(K.step_parallel if parallel else K.step_serial, K.init_rows, K.build_road, "jit")

@@ -8,14 +8,21 @@ env's own servo and current-loop implementation in voltage mode.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 from numba import njit
 
+from agv_env import actuators as _actuators
 from agv_env import layout as L
 from agv_env.actuators import demands_to_action as _to_action
 from agv_env.actuators import force_limit, resistance_force
+from agv_env.jitcache import KERNEL_SOURCES, clear_stale
 
 _jit = njit(cache=True, nogil=True)
+
+# the laws call agv_env's actuator kernels and read its layout: numba's cache would not see them change
+_AGV = Path(_actuators.__file__).parent
+clear_stale(Path(__file__).parent, [Path(__file__), *(_AGV / name for name in KERNEL_SOURCES)])
 
 # observation columns used here
 O_HE, O_HER, O_SE = L.O_HEADING_ERROR, L.O_HEADING_ERROR_RATE, L.O_SPEED_ERROR

@@ -6,11 +6,12 @@
     agv train --scenario agv_env/Highway-v0 --n-envs 8 --batch-size 256   # a highway-env id
 
 Every run writes ``<out>/<scenario>__<mode>__s<seed>__<time>/``: ``args.json``, ``tb/``
-(TensorBoard), ``checkpoints/<timesteps>/`` (model with its optimizer, VecNormalize statistics,
-timestep count and RNG states; a checkpoint counts once its ``state.json`` is written, and
-``latest.json`` names the newest complete one), ``model.zip`` and ``vecnormalize.pkl`` at the end.
-Every file is written atomically, so a run killed at any moment (Ctrl-C or SIGKILL) resumes from
-its last checkpoint and loses at most one checkpoint interval.
+(TensorBoard), ``checkpoints/<timesteps>/`` (:mod:`train.checkpoints`: the model with its
+optimizer, the VecNormalize statistics, the training env mid-episode, the timestep count and the
+RNG states; ``latest.json`` names the newest complete one), ``model.zip`` and ``vecnormalize.pkl``
+at the end, ``training.json`` and ``curve.png``. Every file is written atomically, so a run killed
+at any moment (Ctrl-C or SIGKILL) resumes from its last checkpoint, loses at most one checkpoint
+interval, and ends exactly as the uninterrupted run would have (bit for bit on the CPU).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from agv_env import ACTION_MODES, make_config, resolve_env
 from agv_env.files import write_json_atomic
@@ -235,7 +238,20 @@ def _callbacks(run_dir: Path, args: TrainArgs, eval_env: Any, clock: Any) -> lis
 
     class SameEpisodes(EvalCallback):  # type: ignore[misc]
         """Every evaluation on the same held-aside episodes (reseeded), so the curve compares
-        policies, not draws of roads and initial errors."""
+        policies, not draws of roads and initial errors. A resumed run continues the log of the
+        earlier sessions (up to the checkpoint it resumes from) instead of overwriting it."""
+
+        def _on_training_start(self) -> None:
+            super()._on_training_start()
+            # evaluate at the same timesteps as the uninterrupted run: n_calls counts vector steps
+            self.n_calls = int(self.model.num_timesteps) // self.training_env.num_envs
+            saved = run_dir / "eval" / "evaluations.npz"
+            if saved.is_file():
+                data = np.load(saved)
+                keep = data["timesteps"] <= self.model.num_timesteps
+                self.evaluations_timesteps = [int(t) for t in data["timesteps"][keep]]
+                self.evaluations_results = [list(r) for r in data["results"][keep]]
+                self.evaluations_length = [list(n) for n in data["ep_lengths"][keep]]
 
         def _on_step(self) -> bool:
             if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:

@@ -21,7 +21,19 @@ def test_iqm_and_confidence_interval_on_hand_checked_cases() -> None:
     scores = np.arange(1.0, 9.0).reshape(4, 2)  # 8 runs: the IQM drops 2 at each end -> mean(3, 4, 5, 6)
     point, lo, hi = iqm_ci(scores, reps=500)
     assert point == pytest.approx(4.5)
-    assert 1.0 <= lo <= point <= hi <= 8.0
+    # a stratified bootstrap of runs within each task (column): 4 runs x 2 tasks; the CI is that of
+    # the IQM over resamples, computed here by the same resampling (rliable draws its indices from
+    # numpy's global generator, which the benchmark seeds)
+    from train.stats import seeded_global_numpy
+
+    with seeded_global_numpy(0):
+        means = []
+        for _ in range(500):
+            idx = np.random.choice(4, scores.shape, replace=True)  # noqa: NPY002
+            sample = np.sort(scores[idx, np.arange(2)].ravel())
+            means.append(sample[2:6].mean())
+    assert (lo, hi) == pytest.approx(tuple(np.percentile(means, [2.5, 97.5])), abs=1e-12)
+    assert 2.0 < lo < point < hi < 7.0
     const = np.full((10, 3), 0.25)
     assert iqm_ci(const, reps=200) == pytest.approx((0.25, 0.25, 0.25))
     # ten runs per task: x is lower than y in every pair -> P(x better) = 1; equal -> 0.5

@@ -240,6 +240,8 @@ def test_sigkilled_run_resumes_bit_for_bit_like_the_uninterrupted_one(tmp_path: 
     assert record["resumed"] and killed_at < record["wall_s"] < elapsed
     # weights, optimizer state, last observation, VecNormalize statistics and RNG states
     _assert_same(_final_state(run), uninterrupted)
+    # and the evaluation log spans both sessions (CONFIG evaluates every 4096 steps)
+    assert np.load(run / "eval" / "evaluations.npz")["timesteps"].tolist() == [4096, 8192]
 
 
 @pytest.mark.parametrize("mode", ["voltage", "setpoint"])

@@ -45,15 +45,23 @@ def episode(ctrl_cls: type, preset: str, horizon: float = 20.0, **env_kwargs):  
     return terminated, np.array(lat), np.array(steer), obs, env
 
 
+#: the largest lateral error a ``default`` preset may reach on each scenario [m]: the worst of
+#: every law, mode and vehicle measured (sine 0.76, heading step 7.2, circle 0.61, lane change
+#: 2.76, figure eight 1.1) with a margin; the heading step follows a heading, not a path, so its
+#: lateral error grows while the vehicle turns (its corridor is 25 m)
+MAX_LATERAL = {"sine_heading": 1.2, "constant_heading": 10.0, "circle": 1.0, "double_lane_change": 3.5,
+               "figure_eight": 1.6}
+
+
 @pytest.mark.parametrize(("name", "scenario"), list(itertools.product(CONTROLLERS, SCENARIOS)))
 def test_each_controller_keeps_the_vehicle_on_every_path(name: str, scenario: str) -> None:
     for mode, params in itertools.product(MODES, PARAMS):
         terminated, lat, _, obs, env = episode(CONTROLLERS[name], "default", scenario=scenario, action_mode=mode,
                                                params=params)
-        corridor = env.unwrapped.core.max_lateral_error
         assert not terminated, (mode, params)
         assert np.all(np.isfinite(lat)) and np.all(np.isfinite(obs))
-        assert np.abs(lat).max() < 0.75 * corridor, (mode, params, np.abs(lat).max())
+        assert np.abs(lat).max() < min(MAX_LATERAL[scenario], env.unwrapped.core.max_lateral_error), \
+            (mode, params, np.abs(lat).max())
 
 
 def test_waypoints_from_a_file_are_tracked(tmp_path) -> None:  # type: ignore[no-untyped-def]
@@ -259,6 +267,35 @@ def test_anti_windup_holds_the_integral_under_saturation() -> None:
         assert abs(ctrl.last_demands[0, 0]) <= VehicleParams().max_steer_angle
         obs, *_ = env.step(a)
     assert abs(ctrl._mem[0, 0]) < 0.05  # the heading integral stayed put while the steering was at its stop
+
+
+@pytest.mark.parametrize("lam", [0.5, 1.0])
+def test_fopid_anti_windup_holds_the_integral_under_saturation(lam: float) -> None:
+    """As PID's: while the steering demand sits at its stop in the direction the error pushes, the
+    heading integral (FOPID's true integrator, before its s^(1-lam) remainder) stays put; once the
+    demand comes off the stop it integrates again."""
+    env = gym.make("agv_env/ConstantHeading-v0", heading=1.2, action_mode="ideal")  # demands beyond the stops
+    obs, _ = env.reset(seed=0)
+    gains = {"Kp": 5.0, "Ki": 5.0, "Kd": 0.0, "lam": lam, "mu": 0.5}
+    ctrl = FOPID(gains)
+    dmax = VehicleParams().max_steer_angle
+    saturated = 0
+    for k in range(50):
+        a, _ = ctrl.predict(obs, episode_start=np.array([k == 0]))
+        assert abs(ctrl.last_demands[0, 0]) <= dmax
+        saturated += abs(ctrl.last_demands[0, 0]) >= dmax * (1 - 1e-12)
+        obs, *_ = env.step(a)
+    assert saturated >= 45
+    assert abs(ctrl._integ[0, 0]) < 0.05  # held while the steering was at its stop (windup: ~0.5)
+    # off the stop it integrates again: a small error for a few steps moves the integral
+    small = np.zeros(19, np.float32)
+    small[agv_env.OBS_INDEX["heading_error"]] = 0.01
+    small[agv_env.OBS_INDEX["speed"]] = 30.0
+    small[agv_env.OBS_INDEX["ref_speed"]] = 30.0
+    before = ctrl._integ[0, 0]
+    for _ in range(5):
+        ctrl.predict(small)
+    assert ctrl._integ[0, 0] == pytest.approx(before + 5 * 0.01 * 0.01, rel=1e-6)
 
 
 def test_presets_load_by_name_and_thesis_gains_are_shipped() -> None:

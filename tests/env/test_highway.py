@@ -312,3 +312,23 @@ def test_human_mode_draws_a_window_each_step() -> None:
     window = pygame.surfarray.array3d(pygame.display.get_surface()).swapaxes(0, 1)
     assert np.all(window == [0, 150, 255], axis=-1).sum() > 100  # the reference drawn over the road
     env.close()
+
+
+@pytest.mark.parametrize("env_id", ["agv_env/Racetrack-v0", "agv_env/HighwayLaneKeeping-v0"])
+def test_driving_into_an_obstacle_ends_the_episode_as_a_collision(env_id: str) -> None:
+    from highway_env.vehicle.objects import Obstacle
+
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    u = env.unwrapped
+    ego = u.vehicle
+    ahead = ego.position + 8.0 * np.array([np.cos(ego.heading), np.sin(ego.heading)])
+    u.road.objects.append(Obstacle(u.road, ahead))
+    for _ in range(400):  # straight on, drive held
+        obs, reward, terminated, truncated, info = env.step(np.array([0.0, 0.1], np.float32))
+        if terminated or truncated:
+            break
+    assert terminated and not truncated
+    assert info["termination"] == "collision" and info["crashed"] is True
+    assert info["rewards"]["alive"] == 0.0 and reward == pytest.approx(sum(info["rewards"].values()))
+    assert np.hypot(*(ego.position - ahead)) < 5.0  # it ended at the obstacle, not at the corridor

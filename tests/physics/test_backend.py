@@ -21,7 +21,22 @@ from agv_env import _backend
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = Path(_backend.__file__).parent
 USABLE, WHY = _backend.aot_status()
-needs_aot = pytest.mark.skipif(not USABLE, reason=f"ahead-of-time kernels not in use: {WHY}")
+
+
+@pytest.fixture
+def aot_required() -> None:
+    """The ahead-of-time module must be in use: a stale or missing one fails (``make aot``, which
+    make test and make test-fast run first, rebuilds it). Skipped only where it cannot be built
+    (no C compiler) and CI's AGV_ENV_REQUIRE_AOT=1 is not set."""
+    if USABLE:
+        return
+    no_compiler = shutil.which(os.environ.get("CC", "cc")) is None
+    if no_compiler and "not built" in WHY and os.environ.get("AGV_ENV_REQUIRE_AOT") != "1":
+        pytest.skip(f"no C compiler to build the ahead-of-time kernels: {WHY}")
+    pytest.fail(f"the ahead-of-time kernels are not in use ({WHY}); run make aot")
+
+
+needs_aot = pytest.mark.usefixtures("aot_required")
 
 
 @pytest.fixture
@@ -249,3 +264,26 @@ def test_install_without_a_compiler_goes_on_jit_only(tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr
     assert "the ahead-of-time kernels were not built" in out.stderr + out.stdout
     assert not list(tmp_path.rglob("*.so"))
+
+
+def test_a_changed_kernel_source_drops_the_jit_cache(tmp_path: Path) -> None:
+    """numba keys a cached kernel on its own file only; a constant of agv_env.layout it reads would
+    otherwise stay compiled in (found by editing the reward's lateral scale: the JIT kept the old one)."""
+    from agv_env.jitcache import clear_stale
+
+    pkg = tmp_path / "pkg"
+    (pkg / "__pycache__").mkdir(parents=True)
+    layout, kernels = pkg / "layout.py", pkg / "_kernels.py"
+    layout.write_text("SCALE = 2.0\n")
+    kernels.write_text("from pkg.layout import SCALE\n")
+    cache = pkg / "__pycache__"
+    cached = [cache / "_kernels.step-10.py311.nbi", cache / "_kernels.step-10.py311.1.nbc"]
+    for path in cached:
+        path.write_text("machine code")
+    assert clear_stale(pkg, [kernels, layout])  # no stamp yet: whatever is cached may be stale
+    for path in cached:
+        path.write_text("machine code")
+    assert not clear_stale(pkg, [kernels, layout]) and all(p.exists() for p in cached)  # unchanged: kept
+    layout.write_text("SCALE = 3.0\n")  # the kernel's own file is untouched
+    assert clear_stale(pkg, [kernels, layout]) and not any(p.exists() for p in cached)
+    assert not clear_stale(pkg, [kernels, layout])
