@@ -1,4 +1,5 @@
-"""Scripted controllers acting as policies: STSMC, FOPID and PID (depends on agv_env only).
+"""Scripted controllers acting as policies: the thesis's STSMC and FOPID, a PID, and the
+path-tracking baselines pure pursuit, Stanley and LQR (depends on agv_env only).
 
 Each implements the stable-baselines3 predictor protocol, so
 ``stable_baselines3.common.evaluation.evaluate_policy(controller, env)`` scores it like PPO.
@@ -7,7 +8,10 @@ Each implements the stable-baselines3 predictor protocol, so
 from controllers.base import ScriptedController
 from controllers.fopid import FOPID, PID
 from controllers.stsmc import STSMC
+from controllers.tracking import LQR, PurePursuit, Stanley
 
-CONTROLLERS: dict[str, type[ScriptedController]] = {"stsmc": STSMC, "fopid": FOPID, "pid": PID}
+#: every law by its name in the command line (``agv bench --controllers <name>-<preset>``)
+CONTROLLERS: dict[str, type[ScriptedController]] = {"stsmc": STSMC, "fopid": FOPID, "pid": PID,
+                                                    "pure-pursuit": PurePursuit, "stanley": Stanley, "lqr": LQR}
 
-__all__ = ["CONTROLLERS", "FOPID", "PID", "STSMC", "ScriptedController"]
+__all__ = ["CONTROLLERS", "FOPID", "LQR", "PID", "STSMC", "PurePursuit", "ScriptedController", "Stanley"]

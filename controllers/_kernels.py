@@ -231,3 +231,145 @@ def pid_step(obs, gains, m, mode, dt, k_lat, mem, reset, act, dem):  # type: ign
             dem[i, c] = uc
         dem[i, 1] *= m[L.P_M]
         demands_to_action(mode, m, o, dem[i, 0], dem[i, 1], act[i])
+
+
+# ---------------------------------------------------------------------------------------------
+# Path-tracking baselines: pure pursuit, Stanley, LQR (docs/controllers.md#baselines). Their
+# steering laws read the path ahead from the observation's curvature preview; the drive channel
+# of all three is the shared speed PI.
+# ---------------------------------------------------------------------------------------------
+O_KAPPA0, O_REFV, O_REFR = L.O_PREVIEW, L.O_REF_SPEED, L.O_REF_YAW_RATE
+PATH_DS = 0.1  # arc-length step of the path reconstruction [m]
+SPEED_GAINS = ("Kp_speed", "Ki_speed")  # the shared speed PI: acceleration [m/s^2] per m/s, per m
+PURE_PURSUIT_GAINS = ("k_ld", "l_min", *SPEED_GAINS)  # look-ahead l_d = k_ld v + l_min [s, m]
+STANLEY_GAINS = ("k", "k_soft", "k_yaw", *SPEED_GAINS)  # cross-track gain [1/s], softening [m/s], yaw damping [s]
+LQR_GAINS = ("q_e1", "q_e1_rate", "q_e2", "q_e2_rate", "r_delta", *SPEED_GAINS)
+
+
+@_jit
+def speed_pi(o, kp, ki, integ, dt, reset, amax):  # type: ignore[no-untyped-def]
+    """The shared speed loop: acceleration demand a = a_ref + Kp e_v + Ki int e_v, clipped to
+    +-amax, the integral held while the demand is saturated in the direction it pushes. Returns
+    (a, the integral's next value)."""
+    e = o[O_SE]
+    if reset:
+        integ = 0.0
+    a = o[O_AREF] + kp * e + ki * integ
+    ac = min(max(a, -amax), amax)
+    if not ((a > amax and e > 0.0) or (a < -amax and e < 0.0)):
+        integ += e * dt
+    return ac, integ
+
+
+@_jit
+def preview_kappa(o, times, s, v_ref):  # type: ignore[no-untyped-def]
+    """Path curvature at arc length ``s`` ahead of the projection point, from the observation's
+    curvature preview at ``times`` [s] (arc length v_ref * t), linear between them and held
+    beyond the last one."""
+    n = times.shape[0]
+    sv = max(v_ref, 0.1)
+    t = s / sv
+    if t <= times[0]:
+        return o[O_KAPPA0]
+    for j in range(1, n):
+        if t <= times[j]:
+            w = (t - times[j - 1]) / (times[j] - times[j - 1])
+            return (1.0 - w) * o[O_KAPPA0 + j - 1] + w * o[O_KAPPA0 + j]
+    return o[O_KAPPA0 + n - 1]
+
+
+@_jit
+def to_vehicle(o, px, py):  # type: ignore[no-untyped-def]
+    """A point of the path frame (origin: the vehicle's projection on the path, x along the path)
+    in the vehicle frame (origin: the centre of gravity, x forward). The vehicle sits at
+    (0, -e_lat) of the path frame with heading -e_psi."""
+    c, s = math.cos(o[O_HE]), math.sin(o[O_HE])
+    dx, dy = px, py + o[O_LAT]
+    return c * dx - s * dy, s * dx + c * dy
+
+
+@_jit
+def pure_pursuit_angle(o, times, wheelbase, lr, k_ld, l_min, max_s):  # type: ignore[no-untyped-def]
+    """Pure pursuit (Coulter 1992) from the rear axle: the path point at distance
+    l_d = k_ld v + l_min from it, at angle alpha to the vehicle's axis, asks for the arc of
+    curvature 2 sin(alpha) / l_d, i.e. delta = atan(2 L sin(alpha) / l_d). Returns (delta, l_d)."""
+    v = max(o[O_V], 0.0)
+    ld = k_ld * v + l_min
+    v_ref = o[O_REFV]
+    theta, px, py, s = 0.0, 0.0, 0.0, 0.0
+    xv, yv = to_vehicle(o, px, py)
+    while s < max_s:  # walk the path until the point is l_d from the rear axle
+        if (xv + lr) ** 2 + yv * yv >= ld * ld and xv + lr > 0.0:
+            break
+        kappa = preview_kappa(o, times, s + 0.5 * PATH_DS, v_ref)
+        mid = theta + 0.5 * PATH_DS * kappa
+        px += PATH_DS * math.cos(mid)
+        py += PATH_DS * math.sin(mid)
+        theta += PATH_DS * kappa
+        s += PATH_DS
+        xv, yv = to_vehicle(o, px, py)
+    alpha = math.atan2(yv, xv + lr)
+    dist = math.sqrt((xv + lr) ** 2 + yv * yv)
+    return math.atan(2.0 * wheelbase * math.sin(alpha) / max(dist, 1e-6)), ld
+
+
+@_jit
+def stanley_angle(o, lf, k, k_soft, k_yaw):  # type: ignore[no-untyped-def]
+    """Stanley (Hoffmann, Tomlin, Montemerlo and Thrun 2007): delta = e_psi +
+    atan(k e_fa / (k_soft + v)) + k_yaw (psi_d' - r), e_fa the cross-track error of the front
+    axle, e_lat + lf sin(e_psi) (exact on a straight path), and the last term their yaw-rate
+    damping."""
+    e_fa = o[O_LAT] + lf * math.sin(o[O_HE])
+    v = max(o[O_V], 0.0)
+    return o[O_HE] + math.atan(k * e_fa / (k_soft + v)) + k_yaw * o[O_HER]
+
+
+@_jit
+def schedule(grid, table, row, v):  # type: ignore[no-untyped-def]
+    """Linear interpolation of ``table[row]`` (nodes x values) at speed v over ``grid`` (held
+    beyond its ends); exact at the nodes."""
+    n = grid.shape[0]
+    if v <= grid[0]:
+        return table[row, 0]
+    if v >= grid[n - 1]:
+        return table[row, n - 1]
+    j = 0
+    while grid[j + 1] < v:
+        j += 1
+    w = (v - grid[j]) / (grid[j + 1] - grid[j])
+    return (1.0 - w) * table[row, j] + w * table[row, j + 1]
+
+
+@_jit
+def tracking_step(kind, obs, gains, m, mode, dt, times, grid, k_table, ff_table,  # type: ignore[no-untyped-def]
+                  integ, reset, act, dem):
+    """One step of pure pursuit (``kind`` 0), Stanley (1) or LQR (2) per env: the steering angle
+    of the law, the speed PI's force, then the action of the env's mode through the actuator
+    inverse. ``integ[i]`` is env i's speed integral; LQR's gains and feedforward per unit
+    curvature are ``k_table`` (rows, 4, nodes) and ``ff_table`` (rows, nodes) on the speed ``grid``."""
+    multi = gains.shape[0] > 1
+    dmax = m[L.P_DMAX]
+    amax = force_limit(m, mode) / m[L.P_M]
+    lf, lr = m[L.P_LF], m[L.P_LR]
+    wheelbase = lf + lr
+    for i in range(obs.shape[0]):
+        row = i if multi else 0
+        g = gains[row]
+        o = obs[i]
+        if kind == 0:
+            delta = pure_pursuit_angle(o, times, wheelbase, lr, g[0], g[1], 200.0)[0]
+        elif kind == 1:
+            delta = stanley_angle(o, lf, g[0], g[1], g[2])
+        else:
+            v = max(o[O_V], 1.0)
+            x0, x1, x2, x3 = -o[O_LAT], -o[O_LATR], -o[O_HE], -o[O_HER]  # Rajamani's e1, e1', e2, e2'
+            k0 = schedule(grid, k_table[:, 0, :], row, v)
+            k1 = schedule(grid, k_table[:, 1, :], row, v)
+            k2 = schedule(grid, k_table[:, 2, :], row, v)
+            k3 = schedule(grid, k_table[:, 3, :], row, v)
+            delta = -(k0 * x0 + k1 * x1 + k2 * x2 + k3 * x3) + schedule(grid, ff_table, row, v) * o[O_KAPPA0]
+        s_gain = g.shape[0] - 2
+        a, integ[i] = speed_pi(o, g[s_gain], g[s_gain + 1], integ[i], dt, reset[i], amax)
+        dem[i, 0] = min(max(delta, -dmax), dmax)
+        dem[i, 1] = a * m[L.P_M]
+        demands_to_action(mode, m, o, dem[i, 0], dem[i, 1], act[i])

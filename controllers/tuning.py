@@ -33,10 +33,16 @@ __all__ = ["BOUNDS", "METHODS", "START_SEEDS", "optimizer", "population_costs", 
 # thesis Table 4.3, per channel for FOPID and PID (PID: the FOPID gain bounds)
 _FOPID = ([1e-4, 1e-4, 1e-4, 1e-4, 1e-4], [500.0, 500.0, 500.0, 0.9, 0.9])
 _PID = ([1e-4, 1e-4, 1e-4], [500.0, 500.0, 500.0])
+# the path-tracking baselines (no thesis bounds): a decade or more around their textbook values,
+# and the shared speed PI's gains (Kp_speed [1/s], Ki_speed [1/s^2])
+_SPEED = ([1e-3, 1e-4], [10.0, 5.0])
 BOUNDS: dict[str, tuple[list[float], list[float]]] = {
     "stsmc": ([1e-4, 1e-4, -100.0, -100.0], [1.0, 1.0, 100.0, 100.0]),
     "fopid": (_FOPID[0] * 2, _FOPID[1] * 2),
     "pid": (_PID[0] * 2, _PID[1] * 2),
+    "pure-pursuit": ([0.05, 0.5, *_SPEED[0]], [2.0, 20.0, *_SPEED[1]]),  # k_ld [s], l_min [m]
+    "stanley": ([0.05, 0.1, 1e-4, *_SPEED[0]], [20.0, 20.0, 2.0, *_SPEED[1]]),  # k [1/s], k_soft [m/s], k_yaw [s]
+    "lqr": ([1e-4, 1e-4, 1e-4, 1e-4, 1e-2, *_SPEED[0]], [1e3, 1e3, 1e3, 1e3, 1e4, *_SPEED[1]]),  # Q, R weights
 }
 SHARED_BOUNDS = {"fopid": _FOPID, "pid": _PID}
 METHODS = ("ga", "pso", "pso-adaptive")
@@ -108,8 +114,8 @@ def population_costs(controller: str, x: np.ndarray, controller_options: dict[st
 
 
 def _controller_class(name: str) -> type[ScriptedController]:
-    if name not in CONTROLLERS:
-        raise ValueError(f"unknown controller {name!r}; valid choices: {', '.join(CONTROLLERS)}")
+    if name not in BOUNDS:
+        raise ValueError(f"unknown controller {name!r}; valid choices: {', '.join(BOUNDS)}")
     return CONTROLLERS[name]
 
 

@@ -29,7 +29,7 @@ import dataclasses
 import json
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -41,12 +41,14 @@ from agv_env.files import atomic_folder
 from train.outputs import check_out, finite_json
 from train.plots import plot_aggregate, plot_heatmap, plot_step_response, plot_time_series
 from train.registry import (
-    CONTROLLER_NAMES,
     DEFAULT_CONTROLLERS,
+    ENTRY_POINT_GROUP,
     EXTRA_CONTROLLERS,
     REFERENCE,
     available,
+    is_known,
     make_controller,
+    parse_spec,
 )
 from train.report import goal_table, ppo_goal, ppo_goal_overall, report, summary_table, write_csv
 from train.stats import BOOTSTRAP_REPS, statistics
@@ -74,6 +76,7 @@ class BenchArgs:
     heatmap: bool = True
     plots: bool = True
     ppo: str | None = None  # a run folder to use instead of the shipped default policy
+    policies: Mapping[str, str] = dataclasses.field(default_factory=dict)  # --policy NAME=PATH: saved SB3 models
     out: str = "bench_out"
     force: bool = False
     progress: bool = True
@@ -134,19 +137,32 @@ def episode_rows(policy: Any, seeds: Sequence[int], **kwargs: Any) -> list[dict[
     return rows
 
 
-def run_episodes(args: BenchArgs, progress: Callable[[str], None] | None = None) -> tuple[list[dict[str, Any]],
-                                                                                           list[str]]:
+def run_names(args: BenchArgs, user: Mapping[str, Any] | None = None) -> list[str]:
+    """The controllers of a run: ``args.controllers``, then the names of ``--policy`` and of
+    ``bench(controllers=...)`` not already among them."""
+    names = list(args.controllers)
+    return names + [n for n in (*args.policies, *(user or {})) if n not in names]
+
+
+def label(name: str) -> str:
+    """The name a controller has in the results: ``mine`` for ``mine=module:factory``."""
+    return parse_spec(name)[0]
+
+
+def run_episodes(args: BenchArgs, progress: Callable[[str], None] | None = None,
+                 user: Mapping[str, Any] | None = None) -> tuple[list[dict[str, Any]], list[str]]:
     """Every controller x mode x scenario, one batched rollout each over all parameter sets and
     seeds: the tidy episode rows and notes on what was skipped."""
     rows: list[dict[str, Any]] = []
     notes: list[str] = []
+    extra = {**args.policies, **(user or {})}
     for mode in args.modes:
-        for name in args.controllers:
+        for name in run_names(args, user):
             why = available(name, mode, args.ppo)
             if why:
                 notes.append(f"{name} ({mode}) skipped: {why}")
                 continue
-            policy = make_controller(name, mode, args.ppo)
+            policy = make_controller(name, mode, args.ppo, extra)
             # the seeds of every parameter set in one vector env: sub-env k drives vehicle k
             cases = [(p, seed) for p in args.params for seed in range(args.seeds)]
             vehicles = [vehicle(p, seed) for p, seed in cases]
@@ -156,8 +172,8 @@ def run_episodes(args: BenchArgs, progress: Callable[[str], None] | None = None)
                 for (param_set, _), row in zip(cases, episode_rows(policy, [seed for _, seed in cases],
                                                                     scenario=scenario, params=vehicles,
                                                                     action_mode=mode, horizon=args.horizon)):
-                    rows.append({"controller": name, "mode": mode, "scenario": scenario, "params": param_set,
-                                 **row})
+                    rows.append({"controller": label(name), "mode": mode, "scenario": scenario,
+                                 "params": param_set, **row})
     return rows, notes
 
 
@@ -209,13 +225,19 @@ def robustness(args: BenchArgs, mode: str, masses: Sequence[float], stiffness: S
 
 
 # --- the run ------------------------------------------------------------------------------------
-def validate(args: BenchArgs) -> None:
+def validate(args: BenchArgs, user: Mapping[str, Any] | None = None) -> None:
     from agv_env import ACTION_MODES
 
     for name in args.scenarios:
         resolve_env(name)
-    for what, given, valid in (("controller", args.controllers, CONTROLLER_NAMES),
-                               ("parameter set", args.params, PARAM_SETS),
+    extra = {**args.policies, **(user or {})}
+    for name in run_names(args, user):
+        if not is_known(name, extra):
+            make_controller(name, args.modes[0], args.ppo, extra)  # raises, naming the valid ones
+    labels = [label(n) for n in run_names(args, user)]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"controller names must be unique, got {labels}")
+    for what, given, valid in (("parameter set", args.params, PARAM_SETS),
                                ("action mode", args.modes, ACTION_MODES)):
         for name in given:
             if name not in valid:
@@ -227,16 +249,21 @@ def validate(args: BenchArgs) -> None:
         raise ValueError("controllers, scenarios, params and modes must each name at least one")
 
 
-def bench(args: BenchArgs, masses: Sequence[float] = MASS_SCALES,
-          stiffness: Sequence[float] = STIFFNESS_SCALES) -> dict[str, Any]:
+def bench(args: BenchArgs, masses: Sequence[float] = MASS_SCALES, stiffness: Sequence[float] = STIFFNESS_SCALES,
+          controllers: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Run the benchmark and write its outputs into ``args.out`` (built in a temporary folder
-    beside it, swapped in at the end). Returns the results."""
-    validate(args)
+    beside it, swapped in at the end). Returns the results.
+
+    :param controllers: more controllers by name: a predictor (anything with SB3's ``predict``),
+        a factory ``f(action_mode=...)`` returning one, or the path of a saved SB3 model; they run
+        through the same rollouts, statistics, plots and report as the shipped ones
+    """
+    validate(args, controllers)
     out = Path(args.out)
     check_out(out, args.force)
     start = time.perf_counter()
-    bar = _progress(args)
-    rows, notes = run_episodes(args, bar)
+    bar = _progress(args, controllers)
+    rows, notes = run_episodes(args, bar, controllers)
     stats = statistics(rows, args.reps)
     results: dict[str, Any] = {"args": dataclasses.asdict(args), "episodes": len(rows), "statistics": stats,
                                "notes": notes, "bootstrap_reps": args.reps, "reference": REFERENCE}
@@ -261,7 +288,7 @@ def bench(args: BenchArgs, masses: Sequence[float] = MASS_SCALES,
         results["wall_s"] = round(wall, 1)
         results["ppo_goal"] = ppo_goal(rows, args.modes[0])
         results["ppo_goal_overall"] = ppo_goal_overall(rows, args.modes[0])
-        text = report(args, stats, notes, wall, results["ppo_goal"], results["ppo_goal_overall"])
+        text = report(args, stats, notes, wall, results["ppo_goal"], results["ppo_goal_overall"], rows)
         table = "\n\n".join(summary_table(stats, m) for m in args.modes
                             if any(e["mode"] == m for e in stats["per_scenario"]))
         if results["ppo_goal"]:
@@ -276,10 +303,10 @@ def bench(args: BenchArgs, masses: Sequence[float] = MASS_SCALES,
     return results
 
 
-def _progress(args: BenchArgs) -> Callable[[str], None] | None:
+def _progress(args: BenchArgs, user: Mapping[str, Any] | None = None) -> Callable[[str], None] | None:
     if not args.progress:
         return None
-    total = len(args.modes) * len(args.controllers) * len(args.scenarios)
+    total = len(args.modes) * len(run_names(args, user)) * len(args.scenarios)
     total += (len(time_series_cases(args)) + int(args.heatmap)) if args.plots else 0
     try:
         from tqdm import tqdm
@@ -298,8 +325,12 @@ def _progress(args: BenchArgs) -> Callable[[str], None] | None:
 def add_arguments(ap: argparse.ArgumentParser) -> None:
     d = BenchArgs()
     ap.add_argument("--controllers", nargs="+", default=list(d.controllers), metavar="NAME",
-                    help=f"controllers to run (default: {' '.join(d.controllers)}; "
-                         f"also {' '.join(EXTRA_CONTROLLERS)})")
+                    help=f"controllers to run (default: {' '.join(d.controllers)}; also {' '.join(EXTRA_CONTROLLERS)}, "
+                         "any <law>-<preset>, NAME=module:factory for your own (factory(action_mode=...) returns an "
+                         f"object with predict), or an installed entry point of {ENTRY_POINT_GROUP})")
+    ap.add_argument("--policy", action="append", default=[], metavar="NAME=PATH",
+                    help="a saved stable-baselines3 model of any algorithm (a run folder or a .zip, with its "
+                         "vecnormalize.pkl if beside it) to run as controller NAME; repeatable")
     ap.add_argument("--scenarios", nargs="+", default=list(d.scenarios), metavar="NAME",
                     help="scenario names (agv_env.SCENARIO_NAMES) or highway-env ids (agv_env.HIGHWAY_IDS)")
     ap.add_argument("--params", nargs="+", default=list(d.params), choices=PARAM_SETS, help="parameter sets")
@@ -317,9 +348,16 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
 
 
 def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
+    try:
+        policies = dict(parse_spec(p) for p in ns.policy)
+        if any(not path for path in policies.values()):
+            raise ValueError(f"--policy takes NAME=PATH, got {ns.policy}")
+    except ValueError as exc:
+        print(f"agv bench: error: {exc}", file=sys.stderr)
+        return 2
     args = BenchArgs(controllers=ns.controllers, scenarios=ns.scenarios, params=ns.params, modes=ns.modes,
                      seeds=ns.seeds, horizon=ns.horizon, heatmap=not ns.no_heatmap, plots=not ns.no_plots, ppo=ns.ppo,
-                     out=ns.out, force=ns.force, progress=not ns.no_progress)
+                     policies=policies, out=ns.out, force=ns.force, progress=not ns.no_progress)
     grid: tuple[Sequence[float], Sequence[float]] = (MASS_SCALES, STIFFNESS_SCALES)
     if ns.quick:
         args = quick(args)

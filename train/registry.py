@@ -1,23 +1,41 @@
-"""The controllers every verb can name (``agv bench``, ``agv play``): the scripted laws with a
-preset (``<law>-<preset>``) and the learned policy (``ppo``), built for one action mode.
+"""The controllers every verb can name (``agv bench``, ``agv play``), and how a user adds theirs.
 
->>> "stsmc-pso" in CONTROLLER_NAMES and "ppo" in DEFAULT_CONTROLLERS
+Shipped names: a scripted law with a preset, ``<law>-<preset>`` (``stsmc-pso``, ``lqr-ga``; the
+path-tracking baselines' ``default`` preset is the bare law name, ``pure-pursuit``), and the
+learned policy ``ppo``. User controllers, everywhere a name is taken:
+
+- ``NAME=module:factory``: any callable ``factory(action_mode=...)`` returning an object with
+  SB3's ``predict`` (a scripted law, a wrapped policy, anything);
+- ``--policy NAME=PATH`` (``agv bench``): a saved stable-baselines3 model of any algorithm, a run
+  folder or a ``.zip``, with its ``vecnormalize.pkl`` when there is one beside it;
+- an installed package's entry points in the group ``agv_env.controllers`` (name = factory);
+- from Python, ``bench(args, controllers={"mine": policy_or_factory})``.
+
+>>> "stsmc-pso" in CONTROLLER_NAMES and "ppo" in DEFAULT_CONTROLLERS and "lqr" in DEFAULT_CONTROLLERS
 True
 >>> make_controller("stsmc-pso", "setpoint").action_mode
 'setpoint'
+>>> parse_spec("mine=my_package.laws:make")
+('mine', 'my_package.laws:make')
 """
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
-__all__ = ["CONTROLLER_NAMES", "DEFAULT_CONTROLLERS", "EXTRA_CONTROLLERS", "LEARNED", "REFERENCE", "SCRIPTED",
-           "available", "make_controller"]
+__all__ = ["BASELINES", "CONTROLLER_NAMES", "DEFAULT_CONTROLLERS", "ENTRY_POINT_GROUP", "EXTRA_CONTROLLERS",
+           "LEARNED", "REFERENCE", "SCRIPTED", "available", "entry_point_controllers", "from_factory", "is_known",
+           "load_saved", "make_controller", "parse_spec", "scripted_law"]
 
-#: the scripted controllers of the benchmark: the thesis's two laws GA- and PSO-tuned, a tuned PID,
-#: and each law's hand-set default
-SCRIPTED: tuple[str, ...] = ("stsmc-ga", "stsmc-pso", "fopid-ga", "fopid-pso", "pid-ga", "pid-pso",
-                             "stsmc-default", "fopid-default", "pid-default")
+#: the thesis's two laws GA- and PSO-tuned, a tuned PID, and each law's hand-set default
+THESIS_LAWS: tuple[str, ...] = ("stsmc-ga", "stsmc-pso", "fopid-ga", "fopid-pso", "pid-ga", "pid-pso",
+                                "stsmc-default", "fopid-default", "pid-default")
+#: the path-tracking baselines of the field, hand-set (docs/controllers.md#baselines)
+BASELINES: tuple[str, ...] = ("pure-pursuit", "stanley", "lqr")
+SCRIPTED: tuple[str, ...] = (*THESIS_LAWS, *BASELINES)
 #: learned controllers (shipped policies, or ``--ppo RUN_DIR``)
 LEARNED: tuple[str, ...] = ("ppo",)
 #: what ``agv bench`` runs unless told otherwise
@@ -27,15 +45,103 @@ EXTRA_CONTROLLERS: tuple[str, ...] = ("stsmc-thesis-ga", "stsmc-thesis-pso", "fo
 CONTROLLER_NAMES: tuple[str, ...] = (*DEFAULT_CONTROLLERS, *EXTRA_CONTROLLERS)
 #: the controller whose median normalizes the benchmark's aggregate
 REFERENCE = "stsmc-pso"
+ENTRY_POINT_GROUP = "agv_env.controllers"
 
 
-def make_controller(name: str, mode: str, ppo: str | None = None) -> Any:
-    """A predictor (SB3's ``predict``) for ``name`` of :data:`CONTROLLER_NAMES` in action mode
-    ``mode``.
+def scripted_law(name: str) -> tuple[str, str] | None:
+    """(law, preset) of a scripted controller's name, or None: ``lqr`` -> (lqr, default),
+    ``pure-pursuit-ga`` -> (pure-pursuit, ga); the longest law name that prefixes it wins."""
+    from controllers import CONTROLLERS
+
+    if name in CONTROLLERS:
+        return name, "default"
+    for law in sorted(CONTROLLERS, key=len, reverse=True):
+        if name.startswith(law + "-") and len(name) > len(law) + 1:
+            return law, name[len(law) + 1:]
+    return None
+
+
+def parse_spec(text: str) -> tuple[str, str]:
+    """``NAME=TARGET`` -> (NAME, TARGET); a plain name -> (name, "")."""
+    name, sep, target = text.partition("=")
+    if sep and (not name or not target):
+        raise ValueError(f"controller spec {text!r}: give NAME=module:factory (or NAME=PATH with --policy)")
+    return name, target
+
+
+def from_factory(name: str, factory: Any, mode: str) -> Any:
+    """Call a user factory for ``mode`` (or take an object that already predicts) and check it."""
+    if callable(factory) and not hasattr(factory, "predict"):
+        try:
+            policy = factory(action_mode=mode)
+        except Exception as exc:  # a user's code: say whose it is
+            raise ValueError(f"controller {name!r}: its factory raised {type(exc).__name__}: {exc}") from exc
+    else:
+        policy = factory
+    if not callable(getattr(policy, "predict", None)):
+        raise ValueError(f"controller {name!r}: {type(policy).__name__} has no predict(observation, state, "
+                         "episode_start, deterministic) method")
+    return policy
+
+
+def _import_target(name: str, target: str) -> Any:
+    module_name, sep, attr = target.partition(":")
+    if not sep or not module_name or not attr:
+        raise ValueError(f"controller {name!r}: {target!r} is not module:factory")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ValueError(f"controller {name!r}: cannot import {module_name!r}: {exc}") from exc
+    try:
+        return getattr(module, attr)
+    except AttributeError:
+        raise ValueError(f"controller {name!r}: module {module_name!r} has no {attr!r}") from None
+
+
+def entry_point_controllers() -> dict[str, Any]:
+    """The factories installed packages register in :data:`ENTRY_POINT_GROUP` (loaded on use)."""
+    from importlib.metadata import entry_points
+
+    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def load_saved(name: str, path: str | Path, mode: str) -> Any:
+    """A saved stable-baselines3 model of any algorithm (a run folder or its ``.zip``) as a
+    predictor, with its ``vecnormalize.pkl`` if there is one beside it."""
+    from train.trained import load_policy
+
+    folder = Path(path)
+    if folder.suffix == ".zip":
+        folder, zip_name = folder.parent, folder.name
+    else:
+        zip_name = "model.zip"
+    if not (folder / zip_name).is_file():
+        raise ValueError(f"policy {name!r}: no {zip_name} in {str(folder)!r}")
+    policy = load_policy(folder, normalized=(folder / "vecnormalize.pkl").is_file(), model_file=zip_name,
+                         default_mode=mode)
+    if policy.action_mode != mode:
+        raise ValueError(f"policy {name!r} was trained for action_mode {policy.action_mode!r}, not {mode!r}")
+    return policy
+
+
+def make_controller(name: str, mode: str, ppo: str | None = None,
+                    user: Mapping[str, Any] | None = None) -> Any:
+    """A predictor (SB3's ``predict``) for ``name`` in action mode ``mode``: a shipped name of
+    :data:`CONTROLLER_NAMES` or any scripted ``<law>-<preset>``, ``NAME=module:factory``, a name of
+    ``user`` (name -> factory, predictor or saved-model path) or an installed entry point.
 
     :param ppo: for ``ppo``, a run folder to load instead of the shipped policy of ``mode``
-    :raises ValueError: an unknown name, or a PPO policy trained for another mode
+    :raises ValueError: an unknown name, a factory that fails or returns no predictor, or a
+        policy trained for another mode
     """
+    label, target = parse_spec(name)
+    if target:
+        return from_factory(label, _import_target(label, target), mode)
+    if user and name in user:
+        given = user[name]
+        if isinstance(given, (str, Path)):
+            return load_saved(name, given, mode)
+        return from_factory(name, given, mode)
     if name == "ppo":
         from train.trained import load_default_policy, load_policy
 
@@ -43,12 +149,17 @@ def make_controller(name: str, mode: str, ppo: str | None = None) -> Any:
         if policy.action_mode != mode:
             raise ValueError(f"the PPO policy was trained for action_mode {policy.action_mode!r}, not {mode!r}")
         return policy
-    from controllers import CONTROLLERS
+    law = scripted_law(name)
+    if law is not None:
+        from controllers import CONTROLLERS
 
-    kind, _, preset = name.partition("-")
-    if kind not in CONTROLLERS or not preset:
-        raise ValueError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLER_NAMES)}")
-    return CONTROLLERS[kind].from_preset(preset, action_mode=mode)
+        return CONTROLLERS[law[0]].from_preset(law[1], action_mode=mode)
+    installed = entry_point_controllers()
+    if name in installed:
+        return from_factory(name, installed[name].load(), mode)
+    raise ValueError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLER_NAMES)}, any <law>-<preset>, "
+                     f"NAME=module:factory, --policy NAME=PATH, or an installed entry point "
+                     f"({', '.join(installed) or 'none installed'})")
 
 
 def available(name: str, mode: str, ppo: str | None) -> str | None:
@@ -59,3 +170,10 @@ def available(name: str, mode: str, ppo: str | None) -> str | None:
         if mode not in default_policy_modes():
             return f"no shipped PPO policy for action_mode {mode!r} (shipped: {', '.join(default_policy_modes())})"
     return None
+
+
+def is_known(name: str, user: Mapping[str, Any] | None = None) -> bool:
+    """Whether ``name`` names a controller (without building it)."""
+    return bool(parse_spec(name)[1]) or (user is not None and name in user) or name in CONTROLLER_NAMES \
+        or name == "ppo" or scripted_law(name) is not None or name in entry_point_controllers()
+

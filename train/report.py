@@ -18,7 +18,7 @@ from train.registry import REFERENCE
 if TYPE_CHECKING:
     from train.bench import BenchArgs
 
-__all__ = ["goal_table", "ppo_goal", "ppo_goal_overall", "report", "summary_table", "write_csv"]
+__all__ = ["compute_times", "goal_table", "ppo_goal", "ppo_goal_overall", "report", "summary_table", "write_csv"]
 
 
 def _ci(e: dict[str, float], fmt: str) -> str:
@@ -117,11 +117,23 @@ def goal_table(goal: list[dict[str, Any]], overall: dict[str, Any] | None = None
     return "\n".join(lines)
 
 
+def compute_times(rows: list[dict[str, Any]], mode: str, scenario: str, controller: str) -> tuple[float, float]:
+    """A controller's compute time per vehicle-step on a scenario [us]: the medians over its
+    episodes of each episode's p50 and p99 (a batched ``predict`` call's time over its batch)."""
+    sel = [r for r in rows if r["mode"] == mode and r["scenario"] == scenario and r["controller"] == controller]
+    if not sel:
+        return math.nan, math.nan
+    return float(np.median([r["compute_p50_us"] for r in sel])), float(np.median([r["compute_p99_us"] for r in sel]))
+
+
 def report(args: BenchArgs, stats: dict[str, Any], notes: list[str], wall_s: float,
-           goal: list[dict[str, Any]] | None = None, overall: dict[str, Any] | None = None) -> str:
-    """``report.md``: the summary, per-scenario tables with CIs, PPO's probability of improvement."""
+           goal: list[dict[str, Any]] | None = None, overall: dict[str, Any] | None = None,
+           rows: list[dict[str, Any]] | None = None) -> str:
+    """``report.md``: the summary, per-scenario tables with CIs and compute times, PPO's
+    probability of improvement."""
+    n_controllers = len({e["controller"] for e in stats["per_scenario"]})
     lines = ["# agv bench", "",
-             f"{len(args.controllers)} controllers, scenarios {', '.join(args.scenarios)}; parameter sets "
+             f"{n_controllers} controllers, scenarios {', '.join(args.scenarios)}; parameter sets "
              f"{', '.join(args.params)}; {args.seeds} seeds each; {args.horizon:g} s episodes; modes "
              f"{', '.join(args.modes)}; {wall_s:.0f} s wall time.", "",
              "Lateral score: the episode's lateral-error RMS [m], or the corridor half-width if it left the "
@@ -138,13 +150,14 @@ def report(args: BenchArgs, stats: dict[str, Any], notes: list[str], wall_s: flo
                 continue
             lines += [f"## {scenario} ({mode})", "",
                       "| controller | success [95 % CI] | lateral score [m] | heading RMS [rad] | speed RMS [m/s] "
-                      "| steering TV [input unit] |", "|---|---|---|---|---|---|"]
+                      "| steering TV [input unit] | compute p50 / p99 [us] |", "|---|---|---|---|---|---|---|"]
             for e in entries:
                 s = e["success"]
+                p50, p99 = compute_times(rows or [], mode, scenario, e["controller"])
                 lines.append(f"| {e['controller']} | {100 * s['rate']:.0f} % [{100 * s['ci_low']:.0f}, "
                              f"{100 * s['ci_high']:.0f}] | {_ci(e['lateral_score'], '.3f')} | "
                              f"{_ci(e['heading_rms'], '.4f')} | {_ci(e['speed_rms'], '.3f')} | "
-                             f"{_ci(e['steer_tv'], '.1f')} |")
+                             f"{_ci(e['steer_tv'], '.1f')} | {p50:.1f} / {p99:.1f} |")
             imp = [i for i in stats["improvement"] if i["mode"] == mode and i["scenario"] == scenario]
             if imp:
                 lines += ["", "P(PPO's lateral score is lower than the controller's) [95 % CI]: " + "; ".join(

@@ -15,12 +15,13 @@ import numpy as np
 
 from agv_env.files import atomic_path
 
-__all__ = ["POLICIES_DIR", "SHIPPED_FILES", "TrainedPolicy", "default_policy_modes", "export_policy",
-           "load_default_policy", "load_policy"]
+__all__ = ["ALGORITHMS", "POLICIES_DIR", "SHIPPED_FILES", "TrainedPolicy", "default_policy_modes", "export_policy",
+           "load_default_policy", "load_policy", "saved_algorithm"]
 
 
 class TrainedPolicy:
-    """A trained PPO policy with its observation normalization inside, behind the controllers'
+    """A trained stable-baselines3 policy (PPO, SAC, TD3, ...) with its observation normalization
+    inside, behind the controllers'
     ``predict`` protocol: raw env observations in, actions out, so every rollout code treats it
     like STSMC (``agv_env.evaluation.rollout``, SB3's ``evaluate_policy``).
 
@@ -58,33 +59,62 @@ class TrainedPolicy:
                                   deterministic=deterministic)
 
 
-def load_policy(path: str | Path, normalized: bool = True) -> TrainedPolicy:
+#: stable-baselines3's algorithms by the package of their policy class, as a saved model records it
+ALGORITHMS = ("ppo", "sac", "td3", "a2c", "ddpg", "dqn")
+
+
+def saved_algorithm(model_path: Path) -> str:
+    """The algorithm of a saved SB3 model (``ppo``, ``sac``...), from the module of the policy
+    class its ``data`` records; no unpickling."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(model_path) as z:
+            data = json.loads(z.read("data"))
+        module = str(data["policy_class"]["__module__"])
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{str(model_path)!r} is not a saved stable-baselines3 model: {exc}") from exc
+    for name in ALGORITHMS:
+        if module.startswith(f"stable_baselines3.{name}."):
+            return name
+    if module.startswith("stable_baselines3.common.policies"):  # PPO and A2C share ActorCriticPolicy
+        return "ppo"
+    raise ValueError(f"{str(model_path)!r}: a policy of {module!r}, not one of stable-baselines3's "
+                     f"{', '.join(ALGORITHMS)}")
+
+
+def load_policy(path: str | Path, normalized: bool = True, model_file: str = "model.zip",
+                default_mode: str = "voltage") -> TrainedPolicy:
     """A :class:`TrainedPolicy` from a run folder (its final ``model.zip`` and
-    ``vecnormalize.pkl``) or from a folder holding those two files. Loads on CPU, no network.
-    Loading a model zip unpickles it: load only files you trust.
+    ``vecnormalize.pkl``) or from a folder holding those two files; the algorithm (PPO, SAC, TD3,
+    ...) is the one the model was saved by. Loads on CPU, no network. Loading a model zip
+    unpickles it: load only files you trust.
 
     :param normalized: the policy was trained on normalized observations (every ``agv train``
         run is), so ``vecnormalize.pkl`` must be there; ``False`` loads a model trained on raw
         observations and ignores any statistics
-    :raises ValueError: no ``model.zip``, or ``normalized`` and no ``vecnormalize.pkl``
+    :param model_file: the model's file name in the folder
+    :param default_mode: the action mode when the folder has no ``args.json`` that says it
+    :raises ValueError: no model, or ``normalized`` and no ``vecnormalize.pkl``
     """
-    from stable_baselines3 import PPO
+    import stable_baselines3
 
     folder = Path(path)
-    model_path, stats_path = folder / "model.zip", folder / "vecnormalize.pkl"
+    model_path, stats_path = folder / model_file, folder / "vecnormalize.pkl"
     if not model_path.is_file():
-        raise ValueError(f"no model.zip in {str(folder)!r} (a run folder or a folder with model.zip and "
+        raise ValueError(f"no {model_file} in {str(folder)!r} (a run folder or a folder with {model_file} and "
                          "vecnormalize.pkl)")
     if normalized and not stats_path.is_file():
         raise ValueError(f"no vecnormalize.pkl in {str(folder)!r}: the policy was trained on normalized observations "
                          "and acts wrongly on raw ones; copy the run's vecnormalize.pkl beside model.zip, or pass "
                          "normalized=False for a model trained without VecNormalize")
-    model = PPO.load(model_path, device="cpu")
+    algorithm = getattr(stable_baselines3, saved_algorithm(model_path).upper())
+    model = algorithm.load(model_path, device="cpu")
     stats = None
     if normalized:
         with open(stats_path, "rb") as fh:
             stats = pickle.load(fh)  # VecNormalize pickles itself without its venv
-    mode = "voltage"
+    mode = default_mode
     args_file = folder / "args.json"
     if args_file.is_file():
         mode = json.loads(args_file.read_text()).get("action_mode", mode)

@@ -40,11 +40,10 @@ def _seed_list(text: str) -> list[int]:
 
 def add_arguments(tune: argparse.ArgumentParser) -> None:
     from agv_env import ACTION_MODES, VehicleParams
-    from controllers import CONTROLLERS
     from controllers.base import user_presets_dir
-    from controllers.tuning import METHODS, START_SEEDS
+    from controllers.tuning import BOUNDS, METHODS, START_SEEDS
 
-    tune.add_argument("--controller", choices=list(CONTROLLERS), required=True, help="the law to tune")
+    tune.add_argument("--controller", choices=list(BOUNDS), required=True, help="the law to tune")
     tune.add_argument("--method", choices=list(METHODS), required=True,
                       help="ga: elitist real-coded GA; pso: standard constriction PSO (Clerc and Kennedy 2002); "
                            "pso-adaptive: pymoo's adaptive PSO")

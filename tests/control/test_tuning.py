@@ -29,8 +29,8 @@ def test_rollout_costs_rank_good_and_unstable_gains() -> None:
 
 
 def test_population_costs_validates_the_controller_name() -> None:
-    with pytest.raises(ValueError, match="valid choices: stsmc, fopid, pid"):
-        population_costs("lqr", np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="valid choices: stsmc, fopid, pid, pure-pursuit, stanley, lqr"):
+        population_costs("spline", np.zeros((2, 3)))
 
 
 @pytest.mark.slow
@@ -79,8 +79,8 @@ def test_agv_tune_cli_writes_json_with_history_command_and_seed(tmp_path: Path, 
 
 def test_agv_tune_cli_rejects_bad_input(tmp_path: Path) -> None:
     run = [sys.executable, "-m", "train.cli", "tune", "--method", "ga", "--out", str(tmp_path / "x.json")]
-    res = subprocess.run([*run, "--controller", "lqr"], capture_output=True, text=True, cwd=ROOT)
-    assert res.returncode == 2 and "invalid choice: 'lqr'" in res.stderr
+    res = subprocess.run([*run, "--controller", "spline"], capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 2 and "invalid choice: 'spline'" in res.stderr
     res = subprocess.run([*run, "--controller", "pid", "--pop", "1"], capture_output=True, text=True, cwd=ROOT)
     assert res.returncode == 2 and "must be >= 2" in res.stderr
     res = subprocess.run([*run, "--controller", "pid", "--action-mode", "torque"], capture_output=True, text=True,
