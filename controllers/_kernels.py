@@ -373,3 +373,23 @@ def tracking_step(kind, obs, gains, m, mode, dt, times, grid, k_table, ff_table,
         dem[i, 0] = min(max(delta, -dmax), dmax)
         dem[i, 1] = a * m[L.P_M]
         demands_to_action(mode, m, o, dem[i, 0], dem[i, 1], act[i])
+
+
+MPC_GAINS = ("q_e1", "q_e1_rate", "q_e2", "q_e2_rate", "r_delta", "r_rate", *SPEED_GAINS)
+
+
+@_jit
+def apply_steering(obs, delta, gains, m, mode, dt, integ, reset, act, dem):  # type: ignore[no-untyped-def]
+    """Steering angles ``delta`` decided elsewhere (the MPC's QP), the shared speed PI's force
+    (its gains the last two columns of ``gains``), and the action of the env's mode."""
+    multi = gains.shape[0] > 1
+    dmax = m[L.P_DMAX]
+    amax = force_limit(m, mode) / m[L.P_M]
+    for i in range(obs.shape[0]):
+        g = gains[i] if multi else gains[0]
+        o = obs[i]
+        s_gain = g.shape[0] - 2
+        a, integ[i] = speed_pi(o, g[s_gain], g[s_gain + 1], integ[i], dt, reset[i], amax)
+        dem[i, 0] = min(max(delta[i], -dmax), dmax)
+        dem[i, 1] = a * m[L.P_M]
+        demands_to_action(mode, m, o, dem[i, 0], dem[i, 1], act[i])

@@ -43,6 +43,7 @@ BOUNDS: dict[str, tuple[list[float], list[float]]] = {
     "pure-pursuit": ([0.05, 0.5, *_SPEED[0]], [2.0, 20.0, *_SPEED[1]]),  # k_ld [s], l_min [m]
     "stanley": ([0.05, 0.1, 1e-4, *_SPEED[0]], [20.0, 20.0, 2.0, *_SPEED[1]]),  # k [1/s], k_soft [m/s], k_yaw [s]
     "lqr": ([1e-4, 1e-4, 1e-4, 1e-4, 1e-2, *_SPEED[0]], [1e3, 1e3, 1e3, 1e3, 1e4, *_SPEED[1]]),  # Q, R weights
+    "mpc": ([1e-4, 1e-4, 1e-4, 1e-4, 1e-2, 1e-4, *_SPEED[0]], [1e3, 1e3, 1e3, 1e3, 1e4, 1e4, *_SPEED[1]]),  # + r_rate
 }
 SHARED_BOUNDS = {"fopid": _FOPID, "pid": _PID}
 METHODS = ("ga", "pso", "pso-adaptive")

@@ -26,16 +26,35 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["BASELINES", "CONTROLLER_NAMES", "DEFAULT_CONTROLLERS", "ENTRY_POINT_GROUP", "EXTRA_CONTROLLERS",
-           "LEARNED", "REFERENCE", "SCRIPTED", "available", "entry_point_controllers", "from_factory", "is_known",
-           "load_saved", "make_controller", "parse_spec", "scripted_law"]
+__all__ = [
+    "BASELINES",
+    "CONTROLLER_NAMES",
+    "DEFAULT_CONTROLLERS",
+    "ENTRY_POINT_GROUP",
+    "EXTRA_CONTROLLERS",
+    "LEARNED",
+    "REFERENCE",
+    "SCRIPTED",
+    "TUNED_BASELINES",
+    "available",
+    "entry_point_controllers",
+    "from_factory",
+    "is_known",
+    "load_saved",
+    "make_controller",
+    "parse_spec",
+    "scripted_law",
+]
 
 #: the thesis's two laws GA- and PSO-tuned, a tuned PID, and each law's hand-set default
 THESIS_LAWS: tuple[str, ...] = ("stsmc-ga", "stsmc-pso", "fopid-ga", "fopid-pso", "pid-ga", "pid-pso",
                                 "stsmc-default", "fopid-default", "pid-default")
-#: the path-tracking baselines of the field, hand-set (docs/controllers.md#baselines)
-BASELINES: tuple[str, ...] = ("pure-pursuit", "stanley", "lqr")
-SCRIPTED: tuple[str, ...] = (*THESIS_LAWS, *BASELINES)
+#: the path-tracking baselines of the field: hand-set, then GA- and PSO-tuned with the thesis's
+#: cost and budget (docs/controllers.md#baselines)
+BASELINES: tuple[str, ...] = ("pure-pursuit", "stanley", "lqr", "mpc")
+TUNED_BASELINES: tuple[str, ...] = ("pure-pursuit-ga", "pure-pursuit-pso", "stanley-ga", "stanley-pso", "lqr-ga",
+                                    "lqr-pso")
+SCRIPTED: tuple[str, ...] = (*THESIS_LAWS, *BASELINES, *TUNED_BASELINES)
 #: learned controllers (shipped policies, or ``--ppo RUN_DIR``)
 LEARNED: tuple[str, ...] = ("ppo",)
 #: what ``agv bench`` runs unless told otherwise

@@ -18,6 +18,7 @@ from scipy.signal import cont2discrete
 import agv_env
 from agv_env import OBS_INDEX as I
 from agv_env.evaluation import rollout
+from controllers import MPC
 from controllers import _kernels as K
 from controllers.tracking import LQR, SPEED_GRID, PurePursuit, Stanley, lqr_schedule
 
@@ -138,7 +139,7 @@ def test_pure_pursuit_on_a_circle_aims_at_the_look_ahead_point_on_it() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("cls", [PurePursuit, Stanley, LQR])
+@pytest.mark.parametrize("cls", [PurePursuit, Stanley, LQR, MPC])
 @pytest.mark.parametrize("mode", ["voltage", "setpoint", "ideal"])
 def test_default_presets_stay_on_200_random_roads(cls: type, mode: str) -> None:
     ctrl = cls.from_preset("default", action_mode=mode)
@@ -178,7 +179,7 @@ def test_a_preset_file_with_a_missing_or_non_finite_field_is_refused(tmp_path: P
         Stanley.from_preset("mine", presets_dir=tmp_path)
 
 
-@pytest.mark.parametrize("cls", [PurePursuit, Stanley, LQR])
+@pytest.mark.parametrize("cls", [PurePursuit, Stanley, LQR, MPC])
 def test_non_finite_observations_raise_and_huge_ones_saturate(cls: type) -> None:
     ctrl = cls.from_preset("default")
     with pytest.raises(ValueError, match="non-finite"):
