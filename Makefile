@@ -29,10 +29,15 @@ aot: $(STAMP)
 	$(BIN)/python -m agv_env._aot_build --if-stale
 
 HIGHWAY_IDS := agv_env/Highway-v0 agv_env/Racetrack-v0 agv_env/HighwayLaneKeeping-v0
+# on the highway-env roads (whose traffic costs most of the run): every law's presets but the
+# path-tracking baselines' tuned ones, so that make bench stays under 8 minutes
+HIGHWAY_CONTROLLERS := stsmc-ga stsmc-pso fopid-ga fopid-pso pid-ga pid-pso stsmc-default fopid-default \
+	pid-default pure-pursuit stanley lqr mpc ppo
 
 bench: $(STAMP) aot
 	$(BIN)/agv bench --out benchmarks/results/bench --force
-	$(BIN)/agv bench --scenarios $(HIGHWAY_IDS) --no-heatmap --out benchmarks/results/bench_highway --force
+	$(BIN)/agv bench --scenarios $(HIGHWAY_IDS) --controllers $(HIGHWAY_CONTROLLERS) --no-heatmap \
+		--out benchmarks/results/bench_highway --force
 	$(BIN)/agv reproduce --out benchmarks/results/reproduce --force --quiet
 	$(BIN)/python benchmarks/publish.py bench
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 from numba import njit
 
 from agv_env import actuators as _actuators
@@ -393,3 +394,42 @@ def apply_steering(obs, delta, gains, m, mode, dt, integ, reset, act, dem):  # t
         dem[i, 0] = min(max(delta[i], -dmax), dmax)
         dem[i, 1] = a * m[L.P_M]
         demands_to_action(mode, m, o, dem[i, 0], dem[i, 1], act[i])
+
+
+@_jit
+def condense_ltv(ad, bd, ed, q, p_end, r, r_rate, block, x0, w, d_last):  # type: ignore[no-untyped-def]
+    """The condensed QP of a time-varying horizon (MPC along a changing reference speed):
+    x_{k+1} = ad[k] x_k + bd[k] u_k + ed[k] w_k, u held over blocks of ``block`` steps, cost
+    sum_{k<N} x_k' diag(q) x_k + x_N' p_end x_N + r sum u_k^2 + r_rate sum (U_j - U_{j-1})^2 with
+    U_{-1} = ``d_last``. Returns (H, f) of 0.5 U'HU + f'U."""
+    steps = ad.shape[0]
+    nb = (steps + block - 1) // block
+    h = np.zeros((nb, nb))
+    f = np.zeros(nb)
+    g = np.zeros((4, nb))  # x_k = c + g U
+    c = x0.copy()
+    wq = np.zeros((4, 4))
+    for k in range(steps):
+        j = k // block
+        c_new = ad[k] @ c + ed[k] * w[k]
+        g_new = ad[k] @ g
+        for a in range(4):
+            g_new[a, j] += bd[k, a]
+        c, g = c_new, g_new
+        if k == steps - 1:
+            wq[:, :] = p_end
+        else:
+            wq[:, :] = 0.0
+            for a in range(4):
+                wq[a, a] = q[a]
+        gw = g.T @ wq
+        h += 2.0 * (gw @ g)
+        f += 2.0 * (gw @ c)
+        h[j, j] += 2.0 * r
+    for j in range(nb):  # the rate term: (U_0 - d_last)^2 + sum (U_j - U_{j-1})^2
+        h[j, j] += 2.0 * r_rate * (2.0 if j < nb - 1 else 1.0)
+        if j > 0:
+            h[j, j - 1] -= 2.0 * r_rate
+            h[j - 1, j] -= 2.0 * r_rate
+    f[0] -= 2.0 * r_rate * d_last
+    return 0.5 * (h + h.T), f

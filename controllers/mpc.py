@@ -2,9 +2,11 @@
 (docs/controllers.md#mpc).
 
 The QP is condensed (the states eliminated, the steering blocks the only variables), so it is
-small (20 variables over the default 1 s) and its Hessian depends only on the speed and the
-weights: it is built once per speed (quantized to 0.1 m/s) and weight row, and each step
-updates only the linear term and the bounds, warm-started from the last solution. A step whose
+small (20 variables over the default 1 s). At a constant reference speed its Hessian depends
+only on the speed and the weights: it is built once per speed (quantized to 0.1 m/s) and weight
+row, and each step updates only the linear term and the bounds, warm-started from the last
+solution; while the reference speed changes along the horizon the time-varying QP is condensed
+each step (compiled) and its Hessian updated in place. A step whose
 QP OSQP does not solve falls back to the LQR law of the same model and weights, and is counted
 in :attr:`MPC.failures`.
 """
@@ -37,6 +39,16 @@ def _zoh(params: Any, v: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.n
     big[:4, :4], big[:4, 4], big[:4, 5] = a, b1, b2
     z = expm(big * dt)
     return z[:4, :4], z[:4, 4], z[:4, 5]
+
+
+def upper_csc(h: np.ndarray) -> sparse.csc_matrix:
+    """The upper triangle of a dense symmetric matrix as CSC with every entry kept (the pattern
+    OSQP is set up with stays the same whatever the values, so a new Hessian is an update)."""
+    n = h.shape[0]
+    indptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
+    indices = np.concatenate([np.arange(j + 1) for j in range(n)])
+    data = np.concatenate([h[: j + 1, j] for j in range(n)])
+    return sparse.csc_matrix((data, indices, indptr), shape=(n, n))
 
 
 def condensed_qp(ad: np.ndarray, bd: np.ndarray, ed: np.ndarray, q: np.ndarray, r: float, r_rate: float,
@@ -79,8 +91,9 @@ class MPC(PathTracker):
     """Linear MPC of the lateral error model x = (e1, e1', e2, e2') (the model of
     :class:`~controllers.tracking.LQR`, discretized at the control rate), over ``horizon``
     seconds with the steering held over blocks of ``block`` control periods. The road's yaw
-    rate along the horizon comes from the curvature preview at the reference speed; the model's
-    speed is the reference speed at the middle of the horizon. Constraints: the road-wheel angle
+    rate along the horizon comes from the curvature preview at the reference speed, and the model
+    is time-varying along it: at each step the reference speed then (v_ref + a_ref t, at 0.1 m/s
+    resolution; a constant speed gives the cached time-invariant QP). Constraints: the road-wheel angle
     inside its stops; its change over the first control period from the last command (at an
     episode's start, the measured angle), and between blocks, within ``rate_limit`` [rad/s] (by
     default 0.8 x the steering motor's no-load road-wheel rate). The drive demand is the shared
@@ -117,6 +130,7 @@ class MPC(PathTracker):
         self.n_blocks = -(-self.steps // self.block)
         self._t = self.dt * np.arange(self.steps)  # the disturbance times of the horizon [s]
         self._qp: dict[tuple[int, float], dict[str, Any]] = {}
+        self._models: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # per quantized speed
         self.failures = np.zeros(0, dtype=np.int64)  #: per env, QPs not solved (the LQR law acted)
 
     def _allocate(self, n: int) -> None:
@@ -126,10 +140,15 @@ class MPC(PathTracker):
         self._keys: list[Any] = [None] * n
         self.failures = np.zeros(n, dtype=np.int64)
 
+    def _model_at(self, v: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if v not in self._models:
+            self._models[v] = _zoh(self.params, v, self.dt)
+        return self._models[v]
+
     def _problem(self, row: int, v: float) -> dict[str, Any]:
         key = (row, v)
         if key not in self._qp:
-            ad, bd, ed = _zoh(self.params, v, self.dt)
+            ad, bd, ed = self._model_at(v)
             g = self.gains[row]
             qp: dict[str, Any] = dict(condensed_qp(ad, bd, ed, g[:4], float(g[4]), float(g[5]), self.steps,
                                                    self.block))
@@ -138,7 +157,7 @@ class MPC(PathTracker):
             qp["K"] = (bd @ p @ ad) / (r + bd @ p @ bd)  # the fallback: infinite-horizon LQR
             closed = np.linalg.inv(np.eye(4) - (ad - np.outer(bd, qp["K"])))
             qp["ff"] = -(closed[0] @ ed) * v / (closed[0] @ bd)  # with its steady-state feedforward
-            qp["Hcsc"] = sparse.csc_matrix(np.triu(qp["H"]))
+            qp["Hcsc"] = upper_csc(qp["H"])
             d = np.eye(self.n_blocks) - np.eye(self.n_blocks, k=-1)
             qp["A"] = sparse.csc_matrix(np.vstack([np.eye(self.n_blocks), d]))
             qp["key"] = key
@@ -158,15 +177,24 @@ class MPC(PathTracker):
         for i in range(n):
             o = obs[i]
             row = i if self.gains.shape[0] > 1 else 0
-            v_mid = o[K.O_REFV] + o[K.O_AREF] * 0.5 * self.horizon
-            v = float(np.clip(round(v_mid / SPEED_STEP) * SPEED_STEP, 1.0, 50.0))
-            qp = self._problem(row, v)
+            speeds = np.clip(np.round((o[K.O_REFV] + o[K.O_AREF] * self._t) / SPEED_STEP) * SPEED_STEP, 1.0, 50.0)
+            qp = self._problem(row, float(speeds[-1]))  # the terminal weight and the fallback: the last speed
             x0 = np.array([-o[K.O_LAT], -o[K.O_LATR], -o[K.O_HE], -o[K.O_HER]])
             w = np.maximum(o[K.O_REFV] + o[K.O_AREF] * self._t, 0.0) * kappa[i]
             if reset[i]:  # the plan's rate starts from the angle the wheels are at
                 self._last[i] = float(o[K.O_DELTA])
             d_meas = self._last[i]
-            q = qp["Fx"] @ x0 + qp["Fw"] @ w + qp["Fd"] * d_meas
+            varying = speeds[0] != speeds[-1]
+            if varying:  # the speed changes along the horizon: the model does too (LTV)
+                g = self.gains[row]
+                models = [self._model_at(float(v)) for v in speeds]
+                hess, q = K.condense_ltv(np.array([m[0] for m in models]), np.array([m[1] for m in models]),
+                                         np.array([m[2] for m in models]), g[:4].copy(), qp["P"], float(g[4]),
+                                         float(g[5]), self.block, x0, w, d_meas)
+                key: Any = ("ltv", row)
+            else:
+                q = qp["Fx"] @ x0 + qp["Fw"] @ w + qp["Fd"] * d_meas
+                key = qp["key"]
             lower = np.concatenate([np.full(self.n_blocks, -dmax), [d_meas - rate_first],
                                     np.full(self.n_blocks - 1, -rate_block)])
             upper = np.concatenate([np.full(self.n_blocks, dmax), [d_meas + rate_first],
@@ -174,10 +202,13 @@ class MPC(PathTracker):
             solver = self._solvers[i]
             res = None
             try:
-                if solver is None or self._keys[i] != qp["key"] or reset[i]:
+                if solver is None or self._keys[i] != key or reset[i]:
                     solver = osqp.OSQP()
-                    solver.setup(qp["Hcsc"], q, qp["A"], lower, upper, **SOLVER_SETTINGS)
-                    self._solvers[i], self._keys[i] = solver, qp["key"]
+                    solver.setup(upper_csc(hess) if varying else qp["Hcsc"], q, qp["A"], lower, upper,
+                                 **SOLVER_SETTINGS)
+                    self._solvers[i], self._keys[i] = solver, key
+                elif varying:  # the same pattern, new values
+                    solver.update(Px=upper_csc(hess).data, q=q, l=lower, u=upper)
                 else:
                     solver.update(q=q, l=lower, u=upper)
                 res = solver.solve(raise_error=False)  # a failure is handled below, not raised

@@ -177,7 +177,7 @@ def run_episodes(args: BenchArgs, progress: Callable[[str], None] | None = None,
     return rows, notes
 
 
-TIME_SERIES_CONTROLLERS = ("stsmc-pso", "fopid-pso", "pid-pso", "ppo")
+TIME_SERIES_CONTROLLERS = ("stsmc-pso", "fopid-pso", "pid-pso", "mpc", "ppo")
 
 
 def time_series_cases(args: BenchArgs) -> list[str]:

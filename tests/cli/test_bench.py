@@ -95,7 +95,7 @@ def test_bench_quick_end_to_end(tmp_path: Path) -> None:
 
 
 def test_bench_rejects_bad_choices(tmp_path: Path) -> None:
-    for flags in (["--controllers", "lqr"], ["--scenarios", "moon"], ["--modes", "torque"], ["--seeds", "0"]):
+    for flags in (["--controllers", "spline"], ["--scenarios", "moon"], ["--modes", "torque"], ["--seeds", "0"]):
         assert main(["bench", *flags, "--out", str(tmp_path / "x"), "--no-progress"]) == 2
     assert not (tmp_path / "x").exists()
 

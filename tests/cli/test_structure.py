@@ -111,8 +111,9 @@ def test_registry_names_build_their_controllers_and_refuse_unknown_ones() -> Non
 
     assert CONTROLLER_NAMES == (*DEFAULT_CONTROLLERS, *EXTRA_CONTROLLERS)
     assert make_controller("fopid-thesis-pso", "ideal").action_mode == "ideal"
-    with pytest.raises(ValueError, match="unknown controller 'lqr'; valid: stsmc-ga"):
-        make_controller("lqr", "voltage")
+    assert make_controller("lqr-ga", "setpoint").action_mode == "setpoint"  # any <law>-<preset>
+    with pytest.raises(ValueError, match="unknown controller 'spline'; valid: stsmc-ga"):
+        make_controller("spline", "voltage")
 
 
 def test_train_help_comes_from_field_metadata_for_every_field() -> None:

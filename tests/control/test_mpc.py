@@ -96,3 +96,31 @@ def test_bad_mpc_options_are_refused() -> None:
     with pytest.raises(ValueError, match="r_delta must be > 0"):
         MPC({**WEIGHTS, "r_delta": 0.0})
     assert math.isfinite(MPC(WEIGHTS).rate_limit)
+
+
+def test_the_time_varying_condensation_equals_the_time_invariant_one_at_a_constant_speed() -> None:
+    from controllers import _kernels as K
+
+    ad, bd, ed = _model()
+    steps, block, q, r, r_rate = 40, 5, np.array([1.0, 0.1, 1.0, 0.1]), 50.0, 30.0
+    lti = condensed_qp(ad, bd[:, 0], ed, q, r, r_rate, steps, block)
+    x0, w, d_last = np.array([0.3, -0.1, 0.02, 0.01]), np.linspace(0.0, 0.2, steps), 0.05
+    hess, f = K.condense_ltv(np.repeat(ad[None], steps, 0), np.repeat(bd[:, 0][None], steps, 0),
+                             np.repeat(ed[None], steps, 0), q, lti["P"], r, r_rate, block, x0, w, d_last)
+    np.testing.assert_allclose(hess, lti["H"], rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(f, lti["Fx"] @ x0 + lti["Fw"] @ w + lti["Fd"] * d_last, rtol=1e-10, atol=1e-10)
+
+
+def test_a_speed_profile_runs_the_time_varying_mpc_inside_its_limits() -> None:
+    env = gym.make("agv_env/FigureEight-v0", speed=12.0, speed_profile="curvature", max_lateral_accel=2.0,
+                   action_mode="ideal")
+    ctrl = MPC.for_env(env, preset="default")
+    obs, _ = env.reset(seed=0)
+    start, varied = True, 0
+    for _ in range(400):
+        a, _ = ctrl.predict(obs, episode_start=np.array([start]))
+        start = False
+        varied += ctrl._keys[0][0] == "ltv"
+        obs, _, terminated, _, info = env.step(a)
+        assert not terminated
+    assert varied > 50 and ctrl.failures.sum() == 0 and abs(info["lateral_error"]) < 1.0
