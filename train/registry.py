@@ -53,7 +53,7 @@ THESIS_LAWS: tuple[str, ...] = ("stsmc-ga", "stsmc-pso", "fopid-ga", "fopid-pso"
 #: cost and budget (docs/controllers.md#baselines)
 BASELINES: tuple[str, ...] = ("pure-pursuit", "stanley", "lqr", "mpc")
 TUNED_BASELINES: tuple[str, ...] = ("pure-pursuit-ga", "pure-pursuit-pso", "stanley-ga", "stanley-pso", "lqr-ga",
-                                    "lqr-pso")
+                                    "lqr-pso", "mpc-ga", "mpc-pso")
 SCRIPTED: tuple[str, ...] = (*THESIS_LAWS, *BASELINES, *TUNED_BASELINES)
 #: learned controllers (shipped policies, or ``--ppo RUN_DIR``)
 LEARNED: tuple[str, ...] = ("ppo",)

@@ -430,8 +430,8 @@ def test_stsmc_model_matches_the_ideal_plant() -> None:
 # effort and no lateral error) and some leave other paths with half-stiffness tyres: README lists them
 HOLD_EVERYWHERE = [("stsmc", "default"), ("stsmc", "ga"), ("stsmc", "pso"), ("fopid", "default"),
                    ("pid", "default"), ("pid", "pso")]
-TUNED = [(name, preset) for name in ("stsmc", "fopid", "pid", "pure-pursuit", "stanley", "lqr")
-         for preset in ("ga", "pso") if (name, preset) != ("lqr", "pso")]
+TUNED = [(name, preset) for name in ("stsmc", "fopid", "pid", "pure-pursuit", "stanley", "lqr", "mpc")
+         for preset in ("ga", "pso") if (name, preset) not in (("lqr", "pso"), ("mpc", "ga"))]
 
 
 @pytest.mark.parametrize(("name", "preset"), HOLD_EVERYWHERE)
@@ -460,15 +460,23 @@ def test_tuned_presets_hold_their_tuning_scenario_on_ten_seeds(name: str, preset
 
 
 @pytest.mark.slow
-def test_lqr_pso_leaves_its_tuning_scenario_from_one_of_ten_starts() -> None:
-    """What tuning LQR's weights on the thesis's ITAE from four starts gives: weights at their
-    bounds (q_e1_rate, q_e2) that hold the tuning scenario from nine of ten starts, not ten. Shipped
-    and benchmarked as tuned (no re-run picked), and pinned here so a change is seen."""
+@pytest.mark.parametrize(("name", "preset", "terminated", "oscillating"), [("lqr", "pso", [8], []),
+                                                                           ("mpc", "ga", [], [9])])
+def test_fragile_tuned_presets_fail_their_tuning_scenario_from_one_of_ten_starts(
+        name: str, preset: str, terminated: list[int], oscillating: list[int]) -> None:
+    """What tuning on the thesis's ITAE from four starts gives two of the baselines: weights at
+    their bounds that hold the tuning scenario from nine of ten starts, not ten (LQR pso leaves the
+    corridor from seed 8, MPC ga oscillates from seed 9). Shipped and benchmarked as tuned, no
+    re-run picked; pinned here so a change is seen."""
     from agv_env.evaluation import rollout
 
-    traces = rollout(CONTROLLERS["lqr"].from_preset("pso"), list(range(10)), scenario="sine_heading", params="thesis")
-    assert np.flatnonzero(traces["terminated"]).tolist() == [8]
-    assert set(CONTROLLERS["lqr"].presets()["pso"]["on_bound"]) >= {"q_e1_rate", "q_e2"}
+    ctrl = CONTROLLERS[name].from_preset(preset)
+    traces = rollout(ctrl, list(range(10)), scenario="sine_heading", params="thesis")
+    assert np.flatnonzero(traces["terminated"]).tolist() == terminated
+    rms = np.sqrt(np.mean(traces["heading_error"][200:] ** 2, axis=0))
+    kept = [s for s in range(10) if s not in terminated]
+    assert [s for s in kept if rms[s] >= 0.05] == oscillating
+    assert CONTROLLERS[name].presets()[preset]["on_bound"]
 
 
 def test_controllers_and_train_use_only_public_agv_env_names() -> None:
