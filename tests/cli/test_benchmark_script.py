@@ -55,7 +55,8 @@ def test_controller_report_smoke(tmp_path: Path) -> None:
                          text=True, timeout=600, check=True, cwd=ROOT)
     assert "| stsmc | default | 20/20 |" in res.stdout and "explicit" in res.stdout
     data = json.loads((tmp_path / "controllers.json").read_text())
-    assert [r["controller"] for r in data["results"]] == ["stsmc", "fopid", "pid", "pure-pursuit", "stanley", "lqr", "mpc"]
+    assert [r["controller"] for r in data["results"]] == ["stsmc", "fopid", "pid", "pure-pursuit", "stanley", "lqr",
+                                                          "mpc"]
     assert (tmp_path / "controllers.md").read_text().startswith("mode voltage")
 
 
