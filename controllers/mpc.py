@@ -30,7 +30,7 @@ __all__ = ["MPC", "condensed_qp"]
 SPEED_STEP = 0.1  # quantization of the speed the QP is built at [m/s]
 SOLVED = (1, 2)  # OSQP_SOLVED, OSQP_SOLVED_INACCURATE
 SOLVER_SETTINGS = {"verbose": False, "warm_starting": True, "polishing": False, "eps_abs": 1e-6, "eps_rel": 1e-6,
-                   "max_iter": 2000, "adaptive_rho": False}
+                   "max_iter": 2000}
 
 
 def _zoh(params: Any, v: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
