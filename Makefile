@@ -59,7 +59,7 @@ lint: $(STAMP)
 
 # the documentation site; --strict turns a broken link, anchor or API reference into an error
 docs: $(STAMP)
-	$(BIN)/mkdocs build --strict --quiet --site-dir site
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir site
 
 test: $(STAMP) aot lint docs
 	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -q
