@@ -431,7 +431,7 @@ def test_stsmc_model_matches_the_ideal_plant() -> None:
 HOLD_EVERYWHERE = [("stsmc", "default"), ("stsmc", "ga"), ("stsmc", "pso"), ("fopid", "default"),
                    ("pid", "default"), ("pid", "pso")]
 TUNED = [(name, preset) for name in ("stsmc", "fopid", "pid", "pure-pursuit", "stanley", "lqr", "mpc")
-         for preset in ("ga", "pso") if (name, preset) not in (("lqr", "pso"), ("mpc", "ga"))]
+         for preset in ("ga", "pso") if (name, preset) != ("lqr", "pso")]
 
 
 @pytest.mark.parametrize(("name", "preset"), HOLD_EVERYWHERE)
@@ -460,14 +460,12 @@ def test_tuned_presets_hold_their_tuning_scenario_on_ten_seeds(name: str, preset
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("name", "preset", "terminated", "oscillating"), [("lqr", "pso", [8], []),
-                                                                           ("mpc", "ga", [], [9])])
+@pytest.mark.parametrize(("name", "preset", "terminated", "oscillating"), [("lqr", "pso", [8], [])])
 def test_fragile_tuned_presets_fail_their_tuning_scenario_from_one_of_ten_starts(
         name: str, preset: str, terminated: list[int], oscillating: list[int]) -> None:
-    """What tuning on the thesis's ITAE from four starts gives two of the baselines: weights at
-    their bounds that hold the tuning scenario from nine of ten starts, not ten (LQR pso leaves the
-    corridor from seed 8, MPC ga oscillates from seed 9). Shipped and benchmarked as tuned, no
-    re-run picked; pinned here so a change is seen."""
+    """What tuning on the thesis's ITAE from four starts gives LQR: weights at their bounds that
+    hold the tuning scenario from nine of ten starts, not ten (it leaves the corridor from seed 8).
+    Shipped and benchmarked as tuned, no re-run picked; pinned here so a change is seen."""
     from agv_env.evaluation import rollout
 
     ctrl = CONTROLLERS[name].from_preset(preset)
