@@ -345,22 +345,20 @@ def schedule(grid, table, row, v):  # type: ignore[no-untyped-def]
 def tracking_step(kind, obs, gains, m, mode, dt, times, grid, k_table, ff_table,  # type: ignore[no-untyped-def]
                   integ, reset, act, dem):
     """One step of pure pursuit (``kind`` 0), Stanley (1) or LQR (2) per env: the steering angle
-    of the law, the speed PI's force, then the action of the env's mode through the actuator
-    inverse. ``integ[i]`` is env i's speed integral; LQR's gains and feedforward per unit
+    of the law, then :func:`apply_steering` (the speed PI's force and the action of the env's
+    mode). ``integ[i]`` is env i's speed integral; LQR's gains and feedforward per unit
     curvature are ``k_table`` (rows, 4, nodes) and ``ff_table`` (rows, nodes) on the speed ``grid``."""
     multi = gains.shape[0] > 1
-    dmax = m[L.P_DMAX]
-    amax = force_limit(m, mode) / m[L.P_M]
     lf, lr = m[L.P_LF], m[L.P_LR]
-    wheelbase = lf + lr
+    delta = np.empty(obs.shape[0])
     for i in range(obs.shape[0]):
         row = i if multi else 0
         g = gains[row]
         o = obs[i]
         if kind == 0:
-            delta = pure_pursuit_angle(o, times, wheelbase, lr, g[0], g[1], 200.0)[0]
+            delta[i] = pure_pursuit_angle(o, times, lf + lr, lr, g[0], g[1], 200.0)[0]
         elif kind == 1:
-            delta = stanley_angle(o, lf, g[0], g[1], g[2])
+            delta[i] = stanley_angle(o, lf, g[0], g[1], g[2])
         else:
             v = max(o[O_V], 1.0)
             x0, x1, x2, x3 = -o[O_LAT], -o[O_LATR], -o[O_HE], -o[O_HER]  # Rajamani's e1, e1', e2, e2'
@@ -368,12 +366,8 @@ def tracking_step(kind, obs, gains, m, mode, dt, times, grid, k_table, ff_table,
             k1 = schedule(grid, k_table[:, 1, :], row, v)
             k2 = schedule(grid, k_table[:, 2, :], row, v)
             k3 = schedule(grid, k_table[:, 3, :], row, v)
-            delta = -(k0 * x0 + k1 * x1 + k2 * x2 + k3 * x3) + schedule(grid, ff_table, row, v) * o[O_KAPPA0]
-        s_gain = g.shape[0] - 2
-        a, integ[i] = speed_pi(o, g[s_gain], g[s_gain + 1], integ[i], dt, reset[i], amax)
-        dem[i, 0] = min(max(delta, -dmax), dmax)
-        dem[i, 1] = a * m[L.P_M]
-        demands_to_action(mode, m, o, dem[i, 0], dem[i, 1], act[i])
+            delta[i] = -(k0 * x0 + k1 * x1 + k2 * x2 + k3 * x3) + schedule(grid, ff_table, row, v) * o[O_KAPPA0]
+    apply_steering(obs, delta, gains, m, mode, dt, integ, reset, act, dem)
 
 
 MPC_GAINS = ("q_e1", "q_e1_rate", "q_e2", "q_e2_rate", "r_delta", "r_rate", *SPEED_GAINS)
