@@ -326,18 +326,25 @@ def stanley_angle(o, lf, k, k_soft, k_yaw):  # type: ignore[no-untyped-def]
 
 
 @_jit
-def schedule(grid, table, row, v):  # type: ignore[no-untyped-def]
-    """Linear interpolation of ``table[row]`` (nodes x values) at speed v over ``grid`` (held
-    beyond its ends); exact at the nodes."""
+def schedule_at(grid, v):  # type: ignore[no-untyped-def]
+    """(j, w) with v between ``grid[j]`` and ``grid[j + 1]`` at weight w (held beyond the ends):
+    the interpolation of :func:`schedule`, found once for every table on the same grid."""
     n = grid.shape[0]
     if v <= grid[0]:
-        return table[row, 0]
+        return 0, 0.0
     if v >= grid[n - 1]:
-        return table[row, n - 1]
+        return n - 2, 1.0
     j = 0
     while grid[j + 1] < v:
         j += 1
-    w = (v - grid[j]) / (grid[j + 1] - grid[j])
+    return j, (v - grid[j]) / (grid[j + 1] - grid[j])
+
+
+@_jit
+def schedule(grid, table, row, v):  # type: ignore[no-untyped-def]
+    """Linear interpolation of ``table[row]`` (nodes x values) at speed v over ``grid`` (held
+    beyond its ends); exact at the nodes."""
+    j, w = schedule_at(grid, v)
     return (1.0 - w) * table[row, j] + w * table[row, j + 1]
 
 
@@ -362,11 +369,10 @@ def tracking_step(kind, obs, gains, m, mode, dt, times, grid, k_table, ff_table,
         else:
             v = max(o[O_V], 1.0)
             x0, x1, x2, x3 = -o[O_LAT], -o[O_LATR], -o[O_HE], -o[O_HER]  # Rajamani's e1, e1', e2, e2'
-            k0 = schedule(grid, k_table[:, 0, :], row, v)
-            k1 = schedule(grid, k_table[:, 1, :], row, v)
-            k2 = schedule(grid, k_table[:, 2, :], row, v)
-            k3 = schedule(grid, k_table[:, 3, :], row, v)
-            delta[i] = -(k0 * x0 + k1 * x1 + k2 * x2 + k3 * x3) + schedule(grid, ff_table, row, v) * o[O_KAPPA0]
+            j, a = schedule_at(grid, v)
+            k = (1.0 - a) * k_table[row, :, j] + a * k_table[row, :, j + 1]
+            ff = (1.0 - a) * ff_table[row, j] + a * ff_table[row, j + 1]
+            delta[i] = -(k[0] * x0 + k[1] * x1 + k[2] * x2 + k[3] * x3) + ff * o[O_KAPPA0]
     apply_steering(obs, delta, gains, m, mode, dt, integ, reset, act, dem)
 
 

@@ -17,13 +17,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 from scipy import sparse
-from scipy.linalg import expm, solve_discrete_are
 
 from agv_env import OBS_INDEX
 from agv_env import layout as L
-from agv_env.dynamics import error_model
 from controllers import _kernels as K
-from controllers.tracking import PathTracker
+from controllers.tracking import PathTracker, discrete_error_model, lqr_gain
 
 __all__ = ["MPC", "condensed_qp"]
 
@@ -31,14 +29,6 @@ SPEED_STEP = 0.1  # quantization of the speed the QP is built at [m/s]
 SOLVED = (1, 2)  # OSQP_SOLVED, OSQP_SOLVED_INACCURATE
 SOLVER_SETTINGS = {"verbose": False, "warm_starting": True, "polishing": False, "eps_abs": 1e-6, "eps_rel": 1e-6,
                    "max_iter": 2000}
-
-
-def _zoh(params: Any, v: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    a, b1, b2 = error_model(params, v)
-    big = np.zeros((6, 6))
-    big[:4, :4], big[:4, 4], big[:4, 5] = a, b1, b2
-    z = expm(big * dt)
-    return z[:4, :4], z[:4, 4], z[:4, 5]
 
 
 def upper_csc(h: np.ndarray) -> sparse.csc_matrix:
@@ -64,7 +54,7 @@ def condensed_qp(ad: np.ndarray, bd: np.ndarray, ed: np.ndarray, q: np.ndarray, 
     n_blocks = -(-steps // block)
     s = np.zeros((steps, n_blocks))
     s[np.arange(steps), np.arange(steps) // block] = 1.0
-    p = solve_discrete_are(ad, bd[:, None], np.diag(q), np.array([[r]]))
+    p = lqr_gain(ad, bd, ed, q, r, 1.0)[2]
     phi = np.zeros((steps, 4, 4))
     g = np.zeros((steps, 4, n_blocks))
     e = np.zeros((steps, 4, steps))
@@ -129,6 +119,13 @@ class MPC(PathTracker):
         self.steps = max(1, round(self.horizon / self.dt))
         self.n_blocks = -(-self.steps // self.block)
         self._t = self.dt * np.arange(self.steps)  # the disturbance times of the horizon [s]
+        # the constraints: U inside the stops, then the first move and the block-to-block changes
+        # within the rate; only the first move's bounds (around the last command) change per step
+        d = np.eye(self.n_blocks) - np.eye(self.n_blocks, k=-1)
+        self._a = sparse.csc_matrix(np.vstack([np.eye(self.n_blocks), d]))
+        dmax = float(self._model[L.P_DMAX])
+        rate_block = self.rate_limit * self.dt * self.block
+        self._upper = np.concatenate([np.full(self.n_blocks, dmax), [0.0], np.full(self.n_blocks - 1, rate_block)])
         self._qp: dict[tuple[int, float], dict[str, Any]] = {}
         self._models: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # per quantized speed
         self.failures = np.zeros(0, dtype=np.int64)  #: per env, QPs not solved (the LQR law acted)
@@ -142,7 +139,7 @@ class MPC(PathTracker):
 
     def _model_at(self, v: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if v not in self._models:
-            self._models[v] = _zoh(self.params, v, self.dt)
+            self._models[v] = discrete_error_model(self.params, v, self.dt)
         return self._models[v]
 
     def _problem(self, row: int, v: float) -> dict[str, Any]:
@@ -152,14 +149,8 @@ class MPC(PathTracker):
             g = self.gains[row]
             qp: dict[str, Any] = dict(condensed_qp(ad, bd, ed, g[:4], float(g[4]), float(g[5]), self.steps,
                                                    self.block))
-            p = qp["P"]
-            r = float(g[4])
-            qp["K"] = (bd @ p @ ad) / (r + bd @ p @ bd)  # the fallback: infinite-horizon LQR
-            closed = np.linalg.inv(np.eye(4) - (ad - np.outer(bd, qp["K"])))
-            qp["ff"] = -(closed[0] @ ed) * v / (closed[0] @ bd)  # with its steady-state feedforward
+            qp["K"], qp["ff"], _ = lqr_gain(ad, bd, ed, g[:4], float(g[4]), v)  # the fallback: LQR
             qp["Hcsc"] = upper_csc(qp["H"])
-            d = np.eye(self.n_blocks) - np.eye(self.n_blocks, k=-1)
-            qp["A"] = sparse.csc_matrix(np.vstack([np.eye(self.n_blocks), d]))
             qp["key"] = key
             self._qp[key] = qp
         return self._qp[key]
@@ -170,7 +161,7 @@ class MPC(PathTracker):
         i_prev = OBS_INDEX["curvature_preview_0"]
         dmax = float(self._model[L.P_DMAX])
         rate_first = self.rate_limit * self.dt
-        rate_block = self.rate_limit * self.dt * self.block
+        first = self.n_blocks  # the row of the first move in the constraints
         n = obs.shape[0]
         delta = np.zeros(n)
         kappa = np.array([np.interp(self._t, self.preview_times, o[i_prev:i_prev + 5]) for o in obs])
@@ -195,16 +186,16 @@ class MPC(PathTracker):
             else:
                 q = qp["Fx"] @ x0 + qp["Fw"] @ w + qp["Fd"] * d_meas
                 key = qp["key"]
-            lower = np.concatenate([np.full(self.n_blocks, -dmax), [d_meas - rate_first],
-                                    np.full(self.n_blocks - 1, -rate_block)])
-            upper = np.concatenate([np.full(self.n_blocks, dmax), [d_meas + rate_first],
-                                    np.full(self.n_blocks - 1, rate_block)])
+            upper = self._upper.copy()
+            upper[first] = d_meas + rate_first
+            lower = -upper
+            lower[first] = d_meas - rate_first
             solver = self._solvers[i]
             res = None
             try:
                 if solver is None or self._keys[i] != key or reset[i]:
                     solver = osqp.OSQP()
-                    solver.setup(upper_csc(hess) if varying else qp["Hcsc"], q, qp["A"], lower, upper,
+                    solver.setup(upper_csc(hess) if varying else qp["Hcsc"], q, self._a, lower, upper,
                                  **SOLVER_SETTINGS)
                     self._solvers[i], self._keys[i] = solver, key
                 elif varying:  # the same pattern, new values

@@ -17,7 +17,8 @@ from agv_env.params import VehicleParams
 from controllers import _kernels as K
 from controllers.base import ScriptedController
 
-__all__ = ["LQR", "SPEED_GRID", "PathTracker", "PurePursuit", "Stanley", "lqr_schedule"]
+__all__ = ["LQR", "SPEED_GRID", "PathTracker", "PurePursuit", "Stanley", "discrete_error_model", "lqr_gain",
+           "lqr_schedule"]
 
 #: the speeds LQR's gains are computed at [m/s] (interpolated linearly between, held beyond)
 SPEED_GRID = np.arange(1.0, 51.0, 1.0)
@@ -100,30 +101,44 @@ class Stanley(PathTracker):
     POSITIVE: ClassVar[tuple[str, ...]] = ("k_soft",)
 
 
+def discrete_error_model(params: VehicleParams, v: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The lateral error model (Rajamani eq. 2.45, :func:`agv_env.error_model`) at speed ``v``,
+    discretized by zero-order hold over ``dt``: Ad (4, 4), Bd (4,) for delta, Ed (4,) for psi'_des."""
+    a, b1, b2 = error_model(params, float(v))
+    big = np.zeros((6, 6))
+    big[:4, :4], big[:4, 4], big[:4, 5] = a, b1, b2
+    zoh = expm(big * dt)
+    return zoh[:4, :4], zoh[:4, 4], zoh[:4, 5]
+
+
+def lqr_gain(ad: np.ndarray, bd: np.ndarray, ed: np.ndarray, q: np.ndarray, r: float,
+             v: float) -> tuple[np.ndarray, float, np.ndarray]:
+    """Discrete LQR of one discretized error model: the gain K of delta = -K x from the discrete
+    Riccati equation with Q = diag(q), R = r; the steady-state feedforward per unit curvature that
+    zeroes e1 on a constant-curvature road for that closed loop (Rajamani sec. 3.2's feedforward,
+    computed for the discrete loop); and the Riccati solution P.
+
+    :return: K (4,), feedforward [rad m], P (4, 4)
+    """
+    b = bd[:, None]
+    p = solve_discrete_are(ad, b, np.diag(q), np.array([[r]]))
+    k = np.linalg.solve(np.array([[r]]) + b.T @ p @ b, b.T @ p @ ad)[0]
+    c = np.array([1.0, 0.0, 0.0, 0.0])
+    m = np.linalg.inv(np.eye(4) - (ad - b @ k[None, :]))
+    return k, float(-(c @ m @ ed) * v / (c @ m @ bd)), p
+
+
 def lqr_schedule(params: VehicleParams, dt: float, q: np.ndarray, r: float,
                  grid: np.ndarray = SPEED_GRID) -> tuple[np.ndarray, np.ndarray]:
-    """Discrete LQR of the lateral error model (Rajamani eq. 2.45, :func:`agv_env.error_model`)
-    at each speed of ``grid``: the model at that speed discretized by zero-order hold over ``dt``,
-    the gain from the discrete Riccati equation with Q = diag(q), R = r; and the steady-state
-    feedforward per unit curvature that zeroes e1 on a constant-curvature road for that closed
-    loop (Rajamani sec. 3.2's feedforward, computed for the discrete loop).
+    """:func:`lqr_gain` of the :func:`discrete_error_model` at each speed of ``grid``.
 
     :return: gains (4, nodes) for delta = -K x, and feedforward (nodes,) [rad m]
     """
     gains = np.zeros((4, len(grid)))
     ff = np.zeros(len(grid))
-    c = np.array([1.0, 0.0, 0.0, 0.0])
     for j, v in enumerate(grid):
-        a, b1, b2 = error_model(params, float(v))
-        big = np.zeros((6, 6))
-        big[:4, :4], big[:4, 4], big[:4, 5] = a, b1, b2
-        zoh = expm(big * dt)
-        ad, bd, ed = zoh[:4, :4], zoh[:4, 4:5], zoh[:4, 5]
-        p = solve_discrete_are(ad, bd, np.diag(q), np.array([[r]]))
-        k = np.linalg.solve(np.array([[r]]) + bd.T @ p @ bd, bd.T @ p @ ad)[0]
-        gains[:, j] = k
-        m = np.linalg.inv(np.eye(4) - (ad - bd @ k[None, :]))
-        ff[j] = -(c @ m @ ed) * v / (c @ m @ bd[:, 0])
+        ad, bd, ed = discrete_error_model(params, float(v), dt)
+        gains[:, j], ff[j], _ = lqr_gain(ad, bd, ed, q, r, float(v))
     return gains, ff
 
 
