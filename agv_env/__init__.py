@@ -22,7 +22,7 @@ from agv_env.params import MotorParams, VehicleParams
 from agv_env.references import NAMED_SCENARIOS, SCENARIOS
 from agv_env.registration import ENV_IDS, HIGHWAY_IDS, EnvChoice, register, resolve_env
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 register()
 

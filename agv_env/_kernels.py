@@ -29,9 +29,11 @@ from agv_env.layout import (
     C_HI,
     C_HSTEPS,
     C_LO,
+    C_MAX_HEADING,
     C_MODE,
     C_NSUB,
     C_PREVIEW,
+    C_SLIP_TAN,
     C_TYRE,
     C_W0,
     C_WINDOW,
@@ -114,6 +116,7 @@ from agv_env.layout import (
     S_VY,
     S_X,
     S_Y,
+    SLIP_MIN_SPEED,
     TIMING_TIME,
     TYRE_LINEAR,
     TYRE_SATURATED,
@@ -461,8 +464,9 @@ def _step_impl(state, params, bank, meta, cfg, action, skip, obs, out, flags):  
     reward) and flags.
 
     Returns -1, or the first row whose action is not finite, in which case nothing is stepped.
-    ``flags[i, 0]``: terminated (left its corridor or a non-finite state), ``flags[i, 1]``:
-    truncated (horizon reached). Finite actions are clipped to [-1, 1].
+    ``flags[i, 0]``: terminated (a non-finite state, beyond its corridor, or a loss of control:
+    heading error or body slip angle beyond its limit), ``flags[i, 1]``: truncated (horizon
+    reached). A terminated step earns no alive bonus. Finite actions are clipped to [-1, 1].
     """
     n = state.shape[0]
     for i in range(n):
@@ -489,6 +493,10 @@ def _step_impl(state, params, bank, meta, cfg, action, skip, obs, out, flags):  
         s[S_A0] = a0
         s[S_A1] = a1
         rw = out[i]
+        vx = s[S_VX]
+        lost = abs(rw[L.I_HEADING_ERROR]) > cfg[C_MAX_HEADING] or (
+            vx > SLIP_MIN_SPEED and abs(s[S_VY]) > cfg[C_SLIP_TAN] * vx)  # |atan(vy / vx)| > limit
+        terminated = (not finite) or abs(e_lat) > meta[i, M_CORRIDOR] or lost
         if finite:
             # each term in [-w, 0] (see layout.REWARD_TERMS); float64 from the float32 observation
             q_lat = min(abs(e_lat) / REWARD_LATERAL_SCALE, 1.0)
@@ -499,7 +507,7 @@ def _step_impl(state, params, bank, meta, cfg, action, skip, obs, out, flags):  
             rw[r0 + W_SPEED] = -cfg[w0 + W_SPEED] * q_v * q_v
             rw[r0 + W_EFFORT] = -cfg[w0 + W_EFFORT] * 0.5 * (a0 * a0 + a1 * a1)
             rw[r0 + W_RATE] = -cfg[w0 + W_RATE] * 0.25 * (abs(da0) + abs(da1))  # total variation of a
-            rw[r0 + W_ALIVE] = cfg[w0 + W_ALIVE]
+            rw[r0 + W_ALIVE] = 0.0 if terminated else cfg[w0 + W_ALIVE]
         else:
             for j in range(r0, r0 + N_REWARD):
                 rw[j] = 0.0
@@ -507,7 +515,7 @@ def _step_impl(state, params, bank, meta, cfg, action, skip, obs, out, flags):  
         for j in range(r0, r0 + N_REWARD):
             total += rw[j]
         rw[OUT_REWARD] = total
-        flags[i, 0] = (not finite) or abs(e_lat) > meta[i, M_CORRIDOR]
+        flags[i, 0] = terminated
         flags[i, 1] = s[S_K] >= cfg[C_HSTEPS]
     return -1
 

@@ -61,6 +61,9 @@ def default_config() -> dict[str, Any]:
         "max_episode_steps": None,  # None | steps: episodes end at the earlier of this and horizon
         "max_lateral_error": None,  # corridor half-width: terminate beyond it [m]; None: the scenario's (4 m,
         #                             25 m for the heading step)
+        "max_heading_error": math.pi / 2,  # loss of control beyond this |heading error| [rad]; None: never
+        "max_slip_angle": 0.6,  # loss of control beyond this |body slip angle| atan(vy / vx) [rad], judged
+        #                        above 1 m/s; None: never
         "randomize": None,  # None | True | {VehicleParams field: (low, high) absolute}
         "obs_noise": None,  # None | std for every field | {obs field: std}, in the field's unit
         "initial_noise": {"lateral": 0.1, "heading": 0.02, "speed": 0.5},  # uniform +- [m, rad, m/s]
@@ -96,6 +99,8 @@ class EnvConfig(Mapping[str, Any]):
     horizon: float  #: [s]
     max_episode_steps: int | None
     max_lateral_error: float | None  #: as given [m]; the core's ``max_lateral_error`` is the one in force
+    max_heading_error: float | None  #: [rad]; None: no limit
+    max_slip_angle: float | None  #: [rad]; None: no limit
     randomize: dict[str, tuple[float, float]] | None  #: absolute (low, high) per VehicleParams field
     obs_noise: np.ndarray | None  #: std per observation field
     initial_noise: dict[str, float]  #: uniform +- [m, rad, m/s]
@@ -206,6 +211,13 @@ def make_config(kwargs: Mapping[str, Any], external: str | None = None,
     for key in ("control_frequency", "physics_frequency", "horizon", "max_lateral_error"):
         if not (key == "max_lateral_error" and cfg[key] is None):
             cfg[key] = positive(key, cfg[key])
+    if cfg["max_heading_error"] is not None:
+        cfg["max_heading_error"] = positive("max_heading_error", cfg["max_heading_error"])
+    if cfg["max_slip_angle"] is not None:
+        cfg["max_slip_angle"] = positive("max_slip_angle", cfg["max_slip_angle"])
+        if cfg["max_slip_angle"] >= math.pi / 2:
+            raise ValueError("max_slip_angle must be below pi/2 rad (or None for no limit), "
+                             f"got {cfg['max_slip_angle']!r}")
     if cfg["max_episode_steps"] is not None:
         cfg["max_episode_steps"] = integer("max_episode_steps", cfg["max_episode_steps"], 1)
     weights = dict(default_config()["reward_weights"])

@@ -133,8 +133,10 @@ class TrackingCore:
         c[L.C_PREVIEW:L.C_PREVIEW + L.N_PREVIEW] = cfg["preview_times"]
         c[L.C_LO:L.C_LO + L.N_OBS] = self.obs_low
         c[L.C_HI:L.C_HI + L.N_OBS] = self.obs_high
+        c[L.C_MAX_HEADING] = math.inf if cfg["max_heading_error"] is None else cfg["max_heading_error"]
+        c[L.C_SLIP_TAN] = math.inf if cfg["max_slip_angle"] is None else math.tan(cfg["max_slip_angle"])
         #: the kernel's configuration row (agv_env.layout ``C_*``): mode, tyre model, rates, reward
-        #: weights, preview times, observation bounds
+        #: weights, preview times, observation bounds, loss-of-control limits
         self.kernel_config = c
         self.P = np.tile(pack_params([self.params], self.dt_sim)[0], (n, 1)) if per_env is None \
             else pack_params(self.nominal, self.dt_sim)
@@ -272,14 +274,17 @@ class TrackingCore:
 
     def terminations(self, rows: np.ndarray | None = None) -> np.ndarray:
         """Why each vehicle of ``rows`` (default: all) terminated at the last step, as an object
-        array: ``"non_finite"`` (its state is not finite), ``"corridor"`` (beyond its corridor), or
-        ``""`` (it did not). Vectorized: no Python loop over vehicles."""
+        array: ``"non_finite"`` (its state is not finite), ``"corridor"`` (beyond its corridor),
+        ``"loss_of_control"`` (heading error or body slip angle beyond its limit), or ``""`` (it did
+        not). The kernel's tests in that order. Vectorized: no Python loop over vehicles."""
         rows = np.arange(self.num_envs) if rows is None else np.asarray(rows, dtype=np.int64)
         out = np.full(len(rows), "", dtype=object)
         term = self.flags[rows, 0]
         if term.any():
             hit = rows[term]
-            out[term] = np.where(np.isfinite(self.S[hit]).all(axis=1), "corridor", "non_finite")
+            wide = np.abs(self.out[hit, L.I_LATERAL_ERROR]) > self.meta[hit, L.M_CORRIDOR]
+            out[term] = np.where(~np.isfinite(self.S[hit]).all(axis=1), "non_finite",
+                                 np.where(wide, "corridor", "loss_of_control"))
         return out
 
     def termination(self, row: int) -> str:

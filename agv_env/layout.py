@@ -127,4 +127,9 @@ N_OUT = OUT_REWARD + 1
 C_PREVIEW = C_W0 + N_REWARD
 C_LO = C_PREVIEW + N_PREVIEW
 C_HI = C_LO + N_OBS
-N_CONFIG = C_HI + N_OBS
+C_MAX_HEADING = C_HI + N_OBS  # loss of control beyond this |heading error| [rad] (inf: never)
+C_SLIP_TAN = C_MAX_HEADING + 1  # tan of the body slip angle limit [-] (inf: never)
+N_CONFIG = C_SLIP_TAN + 1
+# the body slip angle atan(vy / vx) is only judged above this speed: near standstill it is not a
+# skid but the geometry of a slow turn (and undefined at vx = 0)
+SLIP_MIN_SPEED = 1.0  # [m/s]

@@ -159,16 +159,20 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     ``speed`` [m/s] to set them exactly.
 
     ## Episode End
-    Terminated when |lateral_error| exceeds ``max_lateral_error`` (4 m; 25 m for the heading step) or the state is not
-    finite, with the reason in ``info["termination"]`` (``"corridor"`` or ``"non_finite"``; ``""``
-    otherwise); truncated after ``horizon`` seconds (20 s, 2000 steps at 100 Hz).
+    Terminated when |lateral_error| exceeds ``max_lateral_error`` (4 m; 25 m for the heading step),
+    on a loss of control (|heading_error| > ``max_heading_error``, pi/2 rad, or a body slip angle
+    |atan(vy / vx)| > ``max_slip_angle``, 0.6 rad, above 1 m/s) or when the state is not finite,
+    with the reason in ``info["termination"]`` (``"corridor"``, ``"loss_of_control"`` or
+    ``"non_finite"``; ``""`` otherwise); the terminating step earns no alive bonus. Truncated
+    after ``horizon`` seconds (20 s, 2000 steps at 100 Hz).
 
     ## Arguments
     ``scenario``, ``action_mode`` (voltage | setpoint | ideal), ``tyre_model`` (atan | linear |
     saturated), ``params`` (``"thesis"``, ``"thesis_perturbed"`` or a ``VehicleParams``; in the
     vector env also a list of them, one vehicle per sub-env),
     ``control_frequency`` [Hz], ``physics_frequency`` [Hz], ``horizon`` [s],
-    ``max_lateral_error`` [m], ``randomize`` (None, True, or ``{field: (low, high)}`` sampled
+    ``max_lateral_error`` [m], ``max_heading_error`` [rad], ``max_slip_angle`` [rad],
+    ``randomize`` (None, True, or ``{field: (low, high)}`` sampled
     from ``self.np_random`` at each reset), ``obs_noise`` (std, or ``{field: std}``),
     ``initial_noise``, ``preview_times``, ``reward_weights``, ``render_mode`` and the scenario's
     own options (e.g. ``amplitude``, ``radius``, ``speed``, ``points``). ``scenario`` may be a
@@ -186,7 +190,9 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     * v0: Initial version. Since 0.1.0 of the core v2: a reference per vehicle (``random_road``,
       scenario lists), no registered step limit (``horizon`` is the episode length), the current
       limit held inside the integration; bounded reward terms (each in [-weight, 0], the same
-      scales on every path, the rate term the action's total variation).
+      scales on every path, the rate term the action's total variation). Since 0.2.0: loss of
+      control terminates (``max_heading_error``, ``max_slip_angle``); a terminating step earns
+      no alive bonus.
 
     ## Example
     >>> import gymnasium as gym

@@ -31,7 +31,8 @@ from agv_env.validation import choice, integer, positive
 #: the observation fields the highway ids add after agv_env.OBS_FIELDS
 TRAFFIC_FIELDS: tuple[str, ...] = ("gap", "closing_speed")
 GAP_RANGE = 200.0  # gap reported when no vehicle is ahead in the ego's lane within it [m]
-TERMINATIONS = ("", "collision", "corridor", "non_finite")  # info["termination"]: why an episode ended
+# info["termination"]: why an episode ended
+TERMINATIONS = ("", "collision", "corridor", "loss_of_control", "non_finite")
 SPEED_PROFILES = ("constant", "curvature")
 # the highway-env config keys these envs set themselves (not through highway_config)
 _OWNED_KEYS = ("action", "observation", "simulation_frequency", "policy_frequency", "lanes_count",

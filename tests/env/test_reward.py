@@ -27,8 +27,10 @@ def _expected(info: dict, obs: np.ndarray, a: np.ndarray, prev: np.ndarray) -> d
 
 @pytest.mark.parametrize("mode", ["voltage", "setpoint", "ideal"])
 def test_reward_terms_equal_their_formulas_from_small_to_saturated_errors(mode: str) -> None:
-    # a wide corridor and wild actions: errors from centimetres to beyond every scale's saturation
+    # a wide corridor, no loss-of-control limits and wild actions: errors from centimetres to
+    # beyond every scale's saturation
     env = gym.make("agv_env/Circle-v0", action_mode=mode, reward_weights=WEIGHTS, max_lateral_error=1e3,
+                   max_heading_error=None, max_slip_angle=None,
                    initial_noise={"lateral": 3.0, "heading": 0.5, "speed": 8.0})
     rng = np.random.default_rng(4)
     obs, _ = env.reset(seed=2)
@@ -50,7 +52,7 @@ def test_reward_terms_equal_their_formulas_from_small_to_saturated_errors(mode: 
     assert all(saturated.values()), saturated  # the caps were exercised
 
 
-def test_a_terminating_step_keeps_its_terms_and_a_non_finite_one_pays_none() -> None:
+def test_a_terminating_step_keeps_its_tracking_terms_but_no_alive_bonus_and_a_non_finite_one_pays_none() -> None:
     env = gym.make("agv_env/Circle-v0", action_mode="ideal", max_lateral_error=0.5)
     env.reset(seed=0, options={"lateral_offset": 0.45})
     for _ in range(200):
@@ -58,7 +60,8 @@ def test_a_terminating_step_keeps_its_terms_and_a_non_finite_one_pays_none() -> 
         if terminated:
             break
     assert terminated and info["termination"] == "corridor"
-    assert info["rewards"]["alive"] == 1.0 and reward == pytest.approx(sum(info["rewards"].values()))
+    assert info["rewards"]["alive"] == 0.0 and info["rewards"]["lateral"] < 0.0
+    assert reward == pytest.approx(sum(info["rewards"].values()))
     env.unwrapped.core.S[0, agv_env.layout.S_VY] = np.nan
     _, reward, terminated, _, info = env.step(np.zeros(2, np.float32))
     assert terminated and info["termination"] == "non_finite" and reward == 0.0
