@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml setup.py Makefile
 	$(BIN)/pip install -q --upgrade pip
 	# torch first, pinned: the CPU build on this machine's disk (a range would fetch a CUDA build)
 	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e ".[tune,sb3,train,zoo,highway,bench,dev,docs]"
+	$(BIN)/pip install -q -e ".[tune,sb3,train,zoo,sweep,highway,bench,dev,docs]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -30,7 +30,7 @@ aot: $(STAMP)
 
 HIGHWAY_IDS := agv_env/Highway-v0 agv_env/Racetrack-v0 agv_env/HighwayLaneKeeping-v0
 # on the highway-env roads (whose traffic costs most of the run): every law's presets but the
-# path-tracking baselines' tuned ones, so that make bench stays under 8 minutes
+# path-tracking baselines' tuned ones, so that make bench stays near 9 minutes
 HIGHWAY_CONTROLLERS := stsmc-ga stsmc-pso fopid-ga fopid-pso pid-ga pid-pso stsmc-default fopid-default \
 	pid-default pure-pursuit stanley lqr mpc ppo
 

@@ -1,5 +1,6 @@
-"""PPO training throughput: our env against Pendulum-v1 with the same PPO configuration, in the
-same run, plus where a training iteration spends its time.
+"""Training throughput: our env against Pendulum-v1 with the same PPO configuration, in the
+same run, plus where a training iteration spends its time; then SAC and TD3 the same way
+(``--off-policy-steps``; 0 skips them).
 
 Both train stable-baselines3 PPO (MlpPolicy 64x64, CPU) for ``--rollouts`` rollouts of
 ``n_envs * n_steps`` transitions: ours through the batched ``TrackingVecEnv`` inside VecNormalize,
@@ -8,6 +9,11 @@ VecNormalize. Target: ours >= 1.2x Pendulum's env-steps/s (the env is never the 
 
     python benchmarks/bench_train.py
     python benchmarks/bench_train.py --rollouts 1 --n-envs 8 --n-steps 32 --batch-size 128 --epochs 1  # smoke
+
+SAC and TD3 run the settings of ``train/configs/{sac,td3}_voltage.json`` (8 sub-envs, MlpPolicy
+256x256, batch 256, 2 gradient steps per vector step) for ``--off-policy-steps`` env steps after
+their ``learning_starts`` (1,000 here) on both envs, so the ratio says what the env costs beside
+the updates, which dominate.
 """
 
 from __future__ import annotations
@@ -84,6 +90,38 @@ def measure(make_env: Any, args: argparse.Namespace) -> dict[str, float]:
             "policy_and_buffer_s": marks["collect"] - timer.seconds}
 
 
+OFF_POLICY = {"n_envs": 8, "batch_size": 256, "gradient_steps": 2, "learning_starts": 1000, "net_arch": [256, 256]}
+
+
+def measure_off_policy(algo: str, make_env: Any, steps: int) -> dict[str, float]:
+    """env-steps/s of SAC or TD3 (:data:`OFF_POLICY` settings) over ``steps`` env steps after the
+    warm-up of ``learning_starts`` random steps."""
+    import numpy as np
+    import stable_baselines3
+    import torch
+    from stable_baselines3.common.noise import NormalActionNoise
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(os.cpu_count() or 1)
+    raw = make_env()
+    timer = _Timed(raw)
+    env = VecNormalize(raw, norm_reward=False)
+    extra: dict[str, Any] = {}
+    if algo == "td3":
+        n = int(raw.action_space.shape[0])
+        extra["action_noise"] = NormalActionNoise(np.zeros(n), 0.1 * np.ones(n))
+    model = getattr(stable_baselines3, algo.upper())(
+        "MlpPolicy", env, batch_size=OFF_POLICY["batch_size"], gradient_steps=OFF_POLICY["gradient_steps"],
+        learning_starts=OFF_POLICY["learning_starts"], buffer_size=100_000, seed=0, device="cpu", verbose=0,
+        policy_kwargs={"net_arch": OFF_POLICY["net_arch"]}, **extra)
+    model.learn(OFF_POLICY["learning_starts"] + OFF_POLICY["n_envs"] * 8)  # warm up past learning_starts
+    timer.seconds = 0.0
+    t0 = time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)
+    wall = time.perf_counter() - t0
+    return {"env_steps_per_s": steps / wall, "wall_s": wall, "env_s": timer.seconds}
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--n-envs", type=int, default=64)
@@ -91,6 +129,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--batch-size", type=int, default=2048)
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--rollouts", type=int, default=3)
+    p.add_argument("--off-policy-steps", type=int, default=4000, help="SAC and TD3 env steps timed (0: skip)")
     p.add_argument("--out", default="benchmarks/results")
     args = p.parse_args(argv)
     import gymnasium as gym
@@ -103,7 +142,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     pend = measure(lambda: make_vec_env(lambda: gym.make("Pendulum-v1"), n_envs=args.n_envs, seed=0), args)
     ratio = ours["env_steps_per_s"] / pend["env_steps_per_s"]
     result = {"args": vars(args), "agv_env": ours, "pendulum": pend, "ratio": ratio, "met": ratio >= 1.2,
-              "cpus": os.cpu_count()}
+              "cpus": os.cpu_count(), "off_policy": {}}
+    if args.off_policy_steps > 0:
+        n = OFF_POLICY["n_envs"]
+        for algo in ("sac", "td3"):
+            a = measure_off_policy(algo, lambda: TrackingVecEnv(n, full_info=False, scenario="random_road",
+                                                                randomize=True), args.off_policy_steps)
+            b = measure_off_policy(algo, lambda: make_vec_env(lambda: gym.make("Pendulum-v1"), n_envs=n, seed=0),
+                                   args.off_policy_steps)
+            result["off_policy"][algo] = {"agv_env": a, "pendulum": b,
+                                          "ratio": a["env_steps_per_s"] / b["env_steps_per_s"]}
     print(render_table(result))
     path = Path(args.out) / "bench_train.json"
     write_json_atomic(path, result)
@@ -124,6 +172,16 @@ def render_table(result: dict[str, Any]) -> str:
                      f"{r['policy_and_buffer_s']:.2f} | {r['update_s']:.2f} |")
     ratio = result["ratio"]
     lines += ["", f"ratio {ratio:.2f}x (target >= 1.2x: {'yes' if ratio >= 1.2 else 'NO'})"]
+    off = result.get("off_policy") or {}
+    if off:
+        lines += ["", f"SAC and TD3: {OFF_POLICY['n_envs']} sub-envs, MlpPolicy 256x256, batch 256, "
+                  f"{OFF_POLICY['gradient_steps']} gradient steps per vector step, {a['off_policy_steps']} env steps "
+                  "timed after the warm-up", "",
+                  "| algorithm | agv_env env-steps/s | Pendulum-v1 env-steps/s | ratio | agv_env env step [s] |",
+                  "|---|---|---|---|---|"]
+        for algo, r in off.items():
+            lines.append(f"| {algo} | {r['agv_env']['env_steps_per_s']:,.0f} | {r['pendulum']['env_steps_per_s']:,.0f} "
+                         f"| {r['ratio']:.2f}x | {r['agv_env']['env_s']:.2f} |")
     return "\n".join(lines)
 
 

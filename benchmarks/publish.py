@@ -33,7 +33,7 @@ DOCS = ROOT / "docs" / "results"
 README = ROOT / "README.md"
 START, END = "<!-- bench:start -->", "<!-- bench:end -->"
 #: the bench outputs the docs show, per run folder (globs)
-BENCH_FILES = {"bench": ("summary.md", "report.md", "*.png"),
+BENCH_FILES = {"bench": ("summary.md", "report.md", "learned.md", "*.png"),
                "bench_highway": ("summary.md", "report.md", "*.png"),
                "reproduce": ("reproduction.md", "*.png")}
 PERF_FILES = ("bench_env.json", "bench_tuning.json", "bench_train.json", "bench_highway.json", "controllers.md")
@@ -119,13 +119,44 @@ def publish_bench() -> list[Path]:
                    f"{res['wall_s']:.0f} s on {_machine()}, {time.strftime('%Y-%m-%d')}.")
             write_text_atomic(DOCS / name / "run.md", run + "\n")
             written.append(DOCS / name / "run.md")
-    for mode in ("voltage", "setpoint"):  # the shipped policies' learning curves
-        curve = ROOT / "train" / "policies" / mode / "curve.png"
-        if curve.exists():
-            _copy(curve, DOCS / "policies" / f"curve_{mode}.png")
-            written.append(DOCS / "policies" / f"curve_{mode}.png")
+    written += publish_policies()
     update_readme(headline((folders["bench"] / "summary.md").read_text()))
     written.append(README)
+    return written
+
+
+def policies_table() -> str:
+    """Every shipped policy: algorithm, mode, training seed, steps and wall time from its
+    ``training.json``."""
+    from train.trained import SHIPPED_ALGOS, default_policy_modes, policy_dir, shipped_seeds
+
+    lines = ["| algorithm | mode | seed | steps | wall time [s] | command |", "|---|---|---|---|---|---|"]
+    for algo in SHIPPED_ALGOS:
+        for mode in default_policy_modes(algo):
+            for seed in shipped_seeds(algo, mode):
+                rec = json.loads((policy_dir(algo, mode, seed) / "training.json").read_text())
+                lines.append(f"| {algo} | {mode} | {seed} | {rec['num_timesteps']:,} | {rec['wall_s']:.0f} | "
+                             f"`{rec['command']}` |")
+    return "\n".join(lines)
+
+
+def publish_policies() -> list[Path]:
+    """``docs/results/policies/``: the table of shipped policies and each recipe's seed-0
+    learning curve (``curve_<algo>_<mode>.png``)."""
+    from train.trained import SHIPPED_ALGOS, default_policy_modes, policy_dir
+
+    written = [DOCS / "policies" / "policies.md"]
+    write_text_atomic(written[0], policies_table() + "\n")
+    keep = {"policies.md"}
+    for algo in SHIPPED_ALGOS:
+        for mode in default_policy_modes(algo):
+            name = f"curve_{algo}_{mode}.png"
+            _copy(policy_dir(algo, mode, 0) / "curve.png", DOCS / "policies" / name)
+            written.append(DOCS / "policies" / name)
+            keep.add(name)
+    for old in (DOCS / "policies").glob("*"):
+        if old.name not in keep:
+            old.unlink()
     return written
 
 

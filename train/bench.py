@@ -17,6 +17,12 @@ Scoring an episode that left the corridor: its ``lateral_score`` is the corridor
 worst a kept episode can reach), so a failure never looks better than a poor success; raw
 ``lateral_rms`` (over the part driven) stays in ``results.csv``.
 
+A learned controller (``ppo``, ``sac``, ``td3``) is every shipped training seed of its recipe:
+its runs in the statistics are the training seeds (``train.stats.score_matrix``), the report
+gives each seed's spread per scenario and each seed against the goal (also in ``learned.md``),
+and the aggregate is given over all scenarios and apart over those the recipes trained on
+(seen) and not (unseen, with the held-aside roads ``held_out_road``).
+
 Outputs under ``--out`` (a non-empty folder is refused unless ``--force``, which replaces it): the
 whole folder is written beside it first and swapped in at the end, so a killed run leaves either
 the old results or none, never a mix or a truncated file.
@@ -44,16 +50,19 @@ from train.registry import (
     DEFAULT_CONTROLLERS,
     ENTRY_POINT_GROUP,
     EXTRA_CONTROLLERS,
+    LEARNED,
     REFERENCE,
     available,
     is_known,
+    learned_policies,
+    learned_seeds,
     make_controller,
     parse_spec,
 )
-from train.report import goal_table, ppo_goal, ppo_goal_overall, report, summary_table, write_csv
+from train.report import goal_table, learned_goals, report, seed_table, summary_table, write_csv
 from train.stats import BOOTSTRAP_REPS, statistics
 
-SCENARIOS = (*NAMED_SCENARIOS, "random_road")
+SCENARIOS = (*NAMED_SCENARIOS, "random_road", "held_out_road")
 PARAM_SETS = ("thesis", "thesis_perturbed", "randomized")
 METRICS = ("lateral_score", "lateral_rms", "lateral_max", "heading_rms", "speed_rms", "steer_tv", "drive_tv",
            "steer_saturation", "heading_itae")
@@ -91,9 +100,27 @@ def quick(args: BenchArgs) -> BenchArgs:
 
 
 # --- episodes ---------------------------------------------------------------------------------
+#: procedural roads held aside from training: ``random_road`` with generator settings that no
+#: shipped recipe trains on. Training's roads hold one speed each (8-32 m/s); on these the speed
+#: follows the curvature (slowing into bends at 6 m/s^2 of lateral acceleration, 2 m/s^2 between
+#: speeds) with 10-30 m/s on the straights, bends up to 1/12.5 m^-1 reached through clothoids of up
+#: to 0.02 m^-2, 10-50 m holds, 20 % straights
+HELD_OUT_ROAD: dict[str, Any] = {"speed": (10.0, 30.0), "speed_profile": "curvature", "max_lateral_accel": 6.0,
+                                 "max_longitudinal_accel": 2.0, "max_curvature": 0.08, "max_curvature_rate": 0.02,
+                                 "segment_length": (10.0, 50.0), "straight_probability": 0.2}
+#: the benchmark's own scenario names beyond agv_env's: name -> env keyword arguments
+BENCH_SCENARIOS: dict[str, dict[str, Any]] = {"held_out_road": {"scenario": "random_road", **HELD_OUT_ROAD}}
+
+
+def scenario_env(scenario: str) -> dict[str, Any]:
+    """The env keyword arguments of a benchmark scenario: an agv_env scenario name or highway-env
+    id as it is, or one of :data:`BENCH_SCENARIOS`."""
+    return dict(BENCH_SCENARIOS.get(scenario, {"scenario": scenario}))
+
+
 def episode_env(scenario: str, param_set: str, mode: str, horizon: float, seed: int = 0) -> dict[str, Any]:
     """The env keyword arguments of one episode (plots, ``agv play``): the vehicle of :func:`vehicle`."""
-    return {"scenario": scenario, "params": vehicle(param_set, seed), "action_mode": mode, "horizon": horizon}
+    return {**scenario_env(scenario), "params": vehicle(param_set, seed), "action_mode": mode, "horizon": horizon}
 
 
 RANDOMIZED_SEED = 20_221_010  # the randomized plants' stream, apart from the episodes' seeds
@@ -158,32 +185,56 @@ def run_episodes(args: BenchArgs, progress: Callable[[str], None] | None = None,
     extra = {**args.policies, **(user or {})}
     for mode in args.modes:
         for name in run_names(args, user):
-            why = available(name, mode, args.ppo)
+            why = None if name in extra else available(name, mode, args.ppo)
             if why:
                 notes.append(f"{name} ({mode}) skipped: {why}")
                 continue
-            policy = make_controller(name, mode, args.ppo, extra)
+            # a learned controller is every training seed of its recipe, each over the same episodes
+            # (a user's controller of the same name replaces it)
+            runs = learned_policies(name, mode, args.ppo) if name in LEARNED and name not in extra \
+                else [(None, make_controller(name, mode, args.ppo, extra))]
             # the seeds of every parameter set in one vector env: sub-env k drives vehicle k
             cases = [(p, seed) for p in args.params for seed in range(args.seeds)]
             vehicles = [vehicle(p, seed) for p, seed in cases]
             for scenario in args.scenarios:
                 if progress:
                     progress(f"{name} {mode} {scenario}")
-                for (param_set, _), row in zip(cases, episode_rows(policy, [seed for _, seed in cases],
-                                                                    scenario=scenario, params=vehicles,
-                                                                    action_mode=mode, horizon=args.horizon)):
-                    rows.append({"controller": label(name), "mode": mode, "scenario": scenario,
-                                 "params": param_set, **row})
+                for train_seed, policy in runs:
+                    for (param_set, _), row in zip(cases, episode_rows(policy, [seed for _, seed in cases],
+                                                                        **scenario_env(scenario), params=vehicles,
+                                                                        action_mode=mode, horizon=args.horizon)):
+                        rows.append({"controller": label(name), "mode": mode, "scenario": scenario,
+                                     "params": param_set, "train_seed": train_seed, **row})
     return rows, notes
 
 
 TIME_SERIES_CONTROLLERS = ("stsmc-pso", "fopid-pso", "pid-pso", "mpc", "ppo")
 
 
+def seen_scenarios(args: BenchArgs) -> set[str]:
+    """The benchmark scenarios that a learned controller of the run trained on (the union over
+    the shipped recipes' ``args.json``, or ``--ppo``'s): the report keeps them apart from the
+    unseen ones. The held-aside roads are never seen."""
+    from train.trained import policy_dir, training_scenarios
+
+    seen: set[str] = set()
+    for mode in args.modes:
+        for name in args.controllers:
+            if name not in LEARNED or name in args.policies or available(name, mode, args.ppo):
+                continue
+            if name == "ppo" and args.ppo:
+                seen |= set(training_scenarios(args.ppo))
+            else:
+                seen |= {s for seed in learned_seeds(name, mode)
+                         for s in training_scenarios(policy_dir(name, mode, seed))}
+    return {s for s in args.scenarios if s in seen}
+
+
 def time_series_cases(args: BenchArgs) -> list[str]:
     """The scenarios of the run that get a time-series plot: the thesis's two test cases (as the
     thesis plots them) and each highway-env id."""
-    return [s for s in args.scenarios if s in ("sine_heading", "constant_heading") or resolve_env(s).highway]
+    return [s for s in args.scenarios if s in ("sine_heading", "constant_heading")
+            or (s not in BENCH_SCENARIOS and resolve_env(s).highway)]
 
 
 def time_series_traces(args: BenchArgs, scenario: str, mode: str) -> dict[str, dict[str, Any]]:
@@ -229,7 +280,8 @@ def validate(args: BenchArgs, user: Mapping[str, Any] | None = None) -> None:
     from agv_env import ACTION_MODES
 
     for name in args.scenarios:
-        resolve_env(name)
+        if name not in BENCH_SCENARIOS:
+            resolve_env(name)
     extra = {**args.policies, **(user or {})}
     for name in run_names(args, user):
         if not is_known(name, extra):
@@ -264,9 +316,12 @@ def bench(args: BenchArgs, masses: Sequence[float] = MASS_SCALES, stiffness: Seq
     start = time.perf_counter()
     bar = _progress(args, controllers)
     rows, notes = run_episodes(args, bar, controllers)
-    stats = statistics(rows, args.reps)
+    seen = seen_scenarios(args)
+    groups = {"seen": [s for s in args.scenarios if s in seen], "unseen": [s for s in args.scenarios if s not in seen]}
+    stats = statistics(rows, args.reps, groups={g: m for g, m in groups.items() if m} if seen else None)
     results: dict[str, Any] = {"args": dataclasses.asdict(args), "episodes": len(rows), "statistics": stats,
-                               "notes": notes, "bootstrap_reps": args.reps, "reference": REFERENCE}
+                               "notes": notes, "bootstrap_reps": args.reps, "reference": REFERENCE,
+                               "seen_in_training": sorted(seen)}
     with atomic_folder(out) as tmp:
         if args.plots:
             mode = args.modes[0]
@@ -286,14 +341,16 @@ def bench(args: BenchArgs, masses: Sequence[float] = MASS_SCALES, stiffness: Seq
                 plot_heatmap(results["robustness"], tmp / "robustness.png")
         wall = time.perf_counter() - start
         results["wall_s"] = round(wall, 1)
-        results["ppo_goal"] = ppo_goal(rows, args.modes[0])
-        results["ppo_goal_overall"] = ppo_goal_overall(rows, args.modes[0])
-        text = report(args, stats, notes, wall, results["ppo_goal"], results["ppo_goal_overall"], rows)
+        results["learned_goals"] = learned_goals(rows, args.modes[0])
+        text = report(args, stats, notes, wall, results["learned_goals"], rows, seen)
         table = "\n\n".join(summary_table(stats, m) for m in args.modes
                             if any(e["mode"] == m for e in stats["per_scenario"]))
-        if results["ppo_goal"]:
-            table += "\n\nPPO against the scripted controllers:\n\n" + goal_table(results["ppo_goal"],
-                                                                                results["ppo_goal_overall"])
+        if results["learned_goals"]:
+            table += "\n\nEach training seed against the goal:\n\n" + goal_table(results["learned_goals"])
+        learned = [t for t in (seed_table(rows, m, seen) for m in args.modes) if t]
+        if learned or results["learned_goals"]:
+            parts = [*learned, goal_table(results["learned_goals"])]
+            (tmp / "learned.md").write_text("\n\n".join(p for p in parts if p) + "\n")
         (tmp / "report.md").write_text(text)
         (tmp / "summary.md").write_text(table + "\n")
         (tmp / "results.csv").write_text(write_csv(rows))

@@ -1,9 +1,11 @@
 """Checkpoints of ``agv train``: everything a run is at the start of a rollout, so a resumed run
 continues exactly where the uninterrupted one would have been (bit for bit on the CPU).
 
-A checkpoint holds the model with its optimizer and its last observation (``model.zip``), the
+A checkpoint holds the model with its optimizers and its last observation (``model.zip``), the
 VecNormalize statistics (``vecnormalize.pkl``), the training env itself mid-episode with each
-sub-env's generator and VecNormalize's running returns (``env_state.pkl``), and the timestep
+sub-env's generator and VecNormalize's running returns (``env_state.pkl``), an off-policy
+algorithm's replay buffer (``replay_buffer.pkl``: a resumed SAC or TD3 run samples from the same
+transitions as the uninterrupted one), and the timestep
 count, the training wall time so far and the Python, numpy (legacy global) and torch RNG states
 (``state.json``). Each file is written atomically and a checkpoint counts once its
 ``state.json`` is written; ``latest.json`` then names it. A Ctrl-C saves the snapshot taken at
@@ -27,10 +29,11 @@ import numpy as np
 
 from agv_env.files import atomic_path, write_json_atomic
 
-__all__ = ["KEEP_CHECKPOINTS", "Snapshot", "latest_checkpoint", "load_env_state", "restore_rng_state",
-           "restore_snapshot", "rng_state", "save_checkpoint", "save_model", "take_snapshot"]
+__all__ = ["KEEP_CHECKPOINTS", "REPLAY_BUFFER_FILE", "Snapshot", "latest_checkpoint", "load_env_state",
+           "restore_rng_state", "restore_snapshot", "rng_state", "save_checkpoint", "save_model", "take_snapshot"]
 
 KEEP_CHECKPOINTS = 2  # the newest ones; older checkpoints are deleted
+REPLAY_BUFFER_FILE = "replay_buffer.pkl"  # SAC's and TD3's, in each checkpoint
 
 
 def env_rngs(venv: Any) -> list[np.random.Generator]:
@@ -132,7 +135,8 @@ def load_env_state(checkpoint: Path) -> tuple[Any, dict[str, Any]] | None:
 
 def save_checkpoint(run_dir: Path, model: Any, wall_s: float = 0.0) -> Path:
     """Write a checkpoint of ``model`` as it is now (at the start of a rollout): model (with its
-    optimizer), VecNormalize statistics, the env state, timestep count, training wall time so
+    optimizers), VecNormalize statistics, the env state, the replay buffer of an off-policy
+    algorithm, timestep count, training wall time so
     far [s] and RNG states, each file atomically; ``state.json`` last, then ``latest.json``
     points at it."""
     steps = int(model.num_timesteps)
@@ -142,6 +146,9 @@ def save_checkpoint(run_dir: Path, model: Any, wall_s: float = 0.0) -> Path:
     venv = model.get_env()
     with atomic_path(folder / "env_state.pkl") as tmp:
         tmp.write_bytes(_env_state(venv))
+    if getattr(model, "replay_buffer", None) is not None:
+        with atomic_path(folder / REPLAY_BUFFER_FILE) as tmp:
+            model.save_replay_buffer(tmp)
     write_json_atomic(folder / "state.json", {"num_timesteps": steps, "wall_s": wall_s, "rng": rng_state(venv)})
     write_json_atomic(run_dir / "latest.json", {"checkpoint": folder.name, "num_timesteps": steps})
     for old in sorted((run_dir / "checkpoints").iterdir())[:-KEEP_CHECKPOINTS]:  # only after latest.json moved on

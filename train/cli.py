@@ -2,7 +2,8 @@
 and ``main(namespace, argv)``; the module's docstring is the verb's ``--help`` description.
 
     agv tune --controller stsmc --method pso --out gains.json     # train.tune
-    agv train --config train/configs/voltage.json                 # train.ppo
+    agv train --config train/configs/voltage.json                 # train.learn
+    agv sweep --algos ppo sac --seeds 0 1 2 --out runs/sweep      # train.sweep
     agv bench                                                     # train.bench
     agv reproduce                                                 # train.reproduce
     agv play --controller ppo --scenario circle --video c.gif     # train.play
@@ -19,11 +20,12 @@ import sys
 #: verb -> (its module, the one-line summary of ``agv --help``)
 VERBS: dict[str, tuple[str, str]] = {
     "tune": ("train.tune", "tune a scripted controller by GA or PSO (thesis ITAE, Table 4.3 bounds)"),
-    "train": ("train.ppo", "train PPO (stable-baselines3) on the envs, with checkpoints and --resume"),
+    "train": ("train.learn", "train PPO, SAC or TD3 (stable-baselines3) on the envs, with checkpoints and --resume"),
+    "sweep": ("train.sweep", "training runs of algorithms x seeds x a config grid as Ray Tune trials, resumable"),
     "bench": ("train.bench", "the benchmark: every controller on every scenario, with rliable statistics"),
     "reproduce": ("train.reproduce", "the thesis's Tables 4.4 and 4.5 beside the project's figures"),
     "play": ("train.play", "render a controller driving a scenario to a video (or a window)"),
-    "export": ("train.export", "copy a finished run's policy files (to ship it, e.g. into train/policies/voltage)"),
+    "export": ("train.export", "copy a finished run's policy files (e.g. to ship one: train/policies/ppo/voltage/s0)"),
     "kernels": ("train.kernels", "say which compiled kernels the envs run, and why"),
 }
 

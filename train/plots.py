@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from agv_env.evaluation import STEP_KEYS, heading_step
-from train.registry import LEARNED, REFERENCE
+from train.registry import REFERENCE
 
 __all__ = ["plot_aggregate", "plot_curve", "plot_heatmap", "plot_step_response", "plot_time_series", "pyplot",
            "save"]
@@ -99,21 +99,37 @@ def plot_step_response(traces: dict[str, dict[str, Any]], path: Path) -> dict[st
 
 
 def plot_aggregate(stats: dict[str, Any], mode: str, path: Path) -> None:
-    """IQM of the normalized lateral score per controller with its 95 % CI."""
+    """IQM of the normalized lateral score per controller with its 95 % CI, one panel per
+    scenario group (all; seen and unseen in training); a learned controller's CI is over its
+    training seeds, and each seed's own aggregate is a point beside it."""
     plt = pyplot()
-    agg = [a for a in stats["aggregate"] if a["mode"] == mode]
-    agg.sort(key=lambda a: a["normalized_lateral_score"]["iqm"])
-    fig, ax = plt.subplots(figsize=(7, 0.4 * len(agg) + 1.2))
-    for k, a in enumerate(agg):
-        e = a["normalized_lateral_score"]
-        ax.errorbar(e["iqm"], k, xerr=[[e["iqm"] - e["ci_low"]], [e["ci_high"] - e["iqm"]]], fmt="o",
-                    color="C3" if a["controller"] in LEARNED else "C0", capsize=3)
-    ax.set_yticks(range(len(agg)), [a["controller"] for a in agg])
-    ax.axvline(1.0, color="0.5", ls="--", lw=0.8)
-    ax.set_xscale("log")
-    ax.set_xlabel(f"lateral score / {REFERENCE}'s median (IQM, 95 % CI; lower is better)")
-    ax.set_title(f"aggregate over scenarios and parameter sets ({mode})", fontsize=9)
-    ax.grid(alpha=0.3, axis="x")
+    groups = list(dict.fromkeys(a.get("group", "all") for a in stats["aggregate"] if a["mode"] == mode))
+    order = sorted((a for a in stats["aggregate"] if a["mode"] == mode and a.get("group", "all") == "all"),
+                   key=lambda a: a["normalized_lateral_score"]["iqm"])
+    names = [a["controller"] for a in order]
+    fig, axes = plt.subplots(1, len(groups), figsize=(5.2 * len(groups) + 1.5, 0.4 * len(names) + 1.4),
+                             squeeze=False, sharey=True)
+    for ax, group in zip(axes[0], groups):
+        by = {a["controller"]: a for a in stats["aggregate"] if a["mode"] == mode and a.get("group", "all") == group}
+        for k, name in enumerate(names):
+            if name not in by:
+                continue
+            a, e = by[name], by[name]["normalized_lateral_score"]
+            learned = "per_seed" in a
+            ax.errorbar(e["iqm"], k, xerr=[[e["iqm"] - e["ci_low"]], [e["ci_high"] - e["iqm"]]], fmt="o",
+                        color="C3" if learned else "C0", capsize=3)
+            if learned:
+                pts = list(a["per_seed"].values())
+                ax.scatter(pts, [k + 0.25] * len(pts), s=10, color="C3", alpha=0.6, marker="|")
+        ax.axvline(1.0, color="0.5", ls="--", lw=0.8)
+        ax.set_xscale("log")
+        ax.grid(alpha=0.3, axis="x")
+        scen: list[str] = next((a["scenarios"] for a in by.values()), [])
+        ax.set_title(f"{group}: {', '.join(scen)}" if group != "all" else "all scenarios", fontsize=8, wrap=True)
+    axes[0, 0].set_yticks(range(len(names)), names)
+    fig.supxlabel(f"lateral score / {REFERENCE}'s median (IQM, 95 % CI; learned: over training seeds, "
+                  "ticks the seeds; lower is better)", fontsize=8)
+    fig.suptitle(f"aggregate over scenarios and parameter sets ({mode})", fontsize=9)
     fig.tight_layout()
     save(fig, path)
 
@@ -179,7 +195,13 @@ def plot_curve(run_dir: Path) -> Path | None:
     ax1.plot(steps, ret.mean(axis=1), color="C0")
     ax1.fill_between(steps, ret.min(axis=1), ret.max(axis=1), color="C0", alpha=0.2)
     ax1.set_ylabel("evaluation return")
-    ax1.set_title(f"PPO on held-aside episodes ({ret.shape[1]} per point: mean, min-max)", fontsize=9)
+    algo = "PPO"
+    args_file = run_dir / "args.json"
+    if args_file.is_file():
+        import json
+
+        algo = str(json.loads(args_file.read_text()).get("algo", "ppo")).upper()
+    ax1.set_title(f"{algo} on held-aside episodes ({ret.shape[1]} per point: mean, min-max)", fontsize=9)
     ax2.plot(steps, length.mean(axis=1), color="C1")
     ax2.set_ylabel("episode length [steps]")
     ax2.set_xlabel("env steps")

@@ -2,7 +2,8 @@
 
 Shipped names: a scripted law with a preset, ``<law>-<preset>`` (``stsmc-pso``, ``lqr-ga``; the
 path-tracking baselines' ``default`` preset is the bare law name, ``pure-pursuit``), and the
-learned policy ``ppo``. User controllers, everywhere a name is taken:
+learned ``ppo``, ``sac`` and ``td3`` (in ``agv bench`` each is every shipped training seed of its
+recipe; elsewhere its seed 0). User controllers, everywhere a name is taken:
 
 - ``NAME=module:factory``: any callable ``factory(action_mode=...)`` returning an object with
   SB3's ``predict`` (a scripted law, a wrapped policy, anything);
@@ -22,6 +23,7 @@ True
 from __future__ import annotations
 
 import importlib
+import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -40,6 +42,8 @@ __all__ = [
     "entry_point_controllers",
     "from_factory",
     "is_known",
+    "learned_policies",
+    "learned_seeds",
     "load_saved",
     "make_controller",
     "parse_spec",
@@ -55,8 +59,8 @@ BASELINES: tuple[str, ...] = ("pure-pursuit", "stanley", "lqr", "mpc")
 TUNED_BASELINES: tuple[str, ...] = ("pure-pursuit-ga", "pure-pursuit-pso", "stanley-ga", "stanley-pso", "lqr-ga",
                                     "lqr-pso", "mpc-ga", "mpc-pso")
 SCRIPTED: tuple[str, ...] = (*THESIS_LAWS, *BASELINES, *TUNED_BASELINES)
-#: learned controllers (shipped policies, or ``--ppo RUN_DIR``)
-LEARNED: tuple[str, ...] = ("ppo",)
+#: learned controllers: each is every shipped training seed of its algorithm's recipe (or ``--ppo RUN_DIR``)
+LEARNED: tuple[str, ...] = ("ppo", "sac", "td3")
 #: what ``agv bench`` runs unless told otherwise
 DEFAULT_CONTROLLERS: tuple[str, ...] = (*SCRIPTED, *LEARNED)
 #: nameable but not run by default: the thesis's own Table 4.2 gains
@@ -161,13 +165,13 @@ def make_controller(name: str, mode: str, ppo: str | None = None,
         if isinstance(given, (str, Path)):
             return load_saved(name, given, mode)
         return from_factory(name, given, mode)
-    if name == "ppo":
-        from train.trained import load_default_policy, load_policy
+    if name in LEARNED:  # one policy: the run folder given, else the lowest shipped training seed
+        if name == "ppo" and ppo:
+            return learned_policies(name, mode, ppo)[0][1]
+        from train.trained import load_default_policy
 
-        policy = load_policy(ppo) if ppo else load_default_policy(mode)
-        if policy.action_mode != mode:
-            raise ValueError(f"the PPO policy was trained for action_mode {policy.action_mode!r}, not {mode!r}")
-        return policy
+        seeds = learned_seeds(name, mode)
+        return load_default_policy(mode, algo=name, seed=seeds[0] if seeds else 0)
     law = scripted_law(name)
     if law is not None:
         from controllers import CONTROLLERS
@@ -181,18 +185,43 @@ def make_controller(name: str, mode: str, ppo: str | None = None,
                      f"({', '.join(installed) or 'none installed'})")
 
 
+def learned_policies(name: str, mode: str, ppo: str | None = None) -> list[tuple[int, Any]]:
+    """(training seed, predictor) of every shipped seed of the learned algorithm ``name`` in
+    ``mode``, by seed; for ``ppo`` with ``ppo`` given, the one run in that folder (its seed from
+    its ``args.json``)."""
+    from train.trained import load_default_policies, load_policy
+
+    if name == "ppo" and ppo:
+        policy = load_policy(ppo)
+        if policy.action_mode != mode:
+            raise ValueError(f"the PPO policy was trained for action_mode {policy.action_mode!r}, not {mode!r}")
+        return [(learned_seeds(name, mode, ppo)[0], policy)]
+    return sorted(load_default_policies(mode, algo=name).items())
+
+
+def learned_seeds(name: str, mode: str, ppo: str | None = None) -> tuple[int, ...]:
+    """The training seeds :func:`learned_policies` loads, without loading them."""
+    from train.trained import shipped_seeds
+
+    if name == "ppo" and ppo:
+        args_file = Path(ppo) / "args.json"
+        return (int(json.loads(args_file.read_text()).get("seed", 0)) if args_file.is_file() else 0,)
+    return shipped_seeds(name, mode)
+
+
 def available(name: str, mode: str, ppo: str | None) -> str | None:
     """None if ``name`` can run in ``mode``, else why not (no shipped policy of that mode)."""
-    if name == "ppo" and ppo is None:
+    if name in LEARNED and not (name == "ppo" and ppo):
         from train.trained import default_policy_modes
 
-        if mode not in default_policy_modes():
-            return f"no shipped PPO policy for action_mode {mode!r} (shipped: {', '.join(default_policy_modes())})"
+        if not learned_seeds(name, mode):
+            shipped = ", ".join(default_policy_modes(name)) or "none"
+            return f"no shipped {name} policy for action_mode {mode!r} (shipped: {shipped})"
     return None
 
 
 def is_known(name: str, user: Mapping[str, Any] | None = None) -> bool:
     """Whether ``name`` names a controller (without building it)."""
     return bool(parse_spec(name)[1]) or (user is not None and name in user) or name in CONTROLLER_NAMES \
-        or name == "ppo" or scripted_law(name) is not None or name in entry_point_controllers()
+        or scripted_law(name) is not None or name in entry_point_controllers()
 

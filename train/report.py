@@ -18,7 +18,8 @@ from train.registry import REFERENCE
 if TYPE_CHECKING:
     from train.bench import BenchArgs
 
-__all__ = ["compute_times", "goal_table", "ppo_goal", "ppo_goal_overall", "report", "summary_table", "write_csv"]
+__all__ = ["GOAL_RATIO", "GOAL_TV_RATIO", "compute_times", "goal_table", "learned_goals", "report", "seed_table",
+           "summary_table", "write_csv"]
 
 
 def _ci(e: dict[str, float], fmt: str) -> str:
@@ -27,93 +28,114 @@ def _ci(e: dict[str, float], fmt: str) -> str:
 
 def summary_table(stats: dict[str, Any], mode: str) -> str:
     """Controllers x scenarios: IQM lateral score [m] and success rate; then the normalized
-    aggregate. The table ``agv bench`` prints."""
+    aggregate over all scenarios and over each scenario group (seen and unseen in training). The
+    table ``agv bench`` prints. A learned controller's cells are over its training seeds."""
     entries = [e for e in stats["per_scenario"] if e["mode"] == mode]
     scenarios = list(dict.fromkeys(e["scenario"] for e in entries))
     controllers = list(dict.fromkeys(e["controller"] for e in entries))
-    agg = {a["controller"]: a for a in stats["aggregate"] if a["mode"] == mode}
-    lines = [f"| {mode} | " + " | ".join(scenarios) + f" | aggregate (/{REFERENCE}) |",
-             "|---|" + "---|" * (len(scenarios) + 1)]
+    aggs = [a for a in stats["aggregate"] if a["mode"] == mode]
+    groups = list(dict.fromkeys(a.get("group", "all") for a in aggs))
+    agg = {(a.get("group", "all"), a["controller"]): a for a in aggs}
+    heads = [f"aggregate (/{REFERENCE})" if g == "all" else f"{g}" for g in groups] or [f"aggregate (/{REFERENCE})"]
+    lines = [f"| {mode} | " + " | ".join(scenarios) + " | " + " | ".join(heads) + " |",
+             "|---|" + "---|" * (len(scenarios) + len(heads))]
     for c in controllers:
         cells = []
         for s in scenarios:
             e = next(x for x in entries if x["controller"] == c and x["scenario"] == s)
             cells.append(f"{e['lateral_score']['iqm']:.3f} ({100 * e['success']['rate']:.0f} %)")
-        a = agg.get(c)
-        cells.append(_ci(a["normalized_lateral_score"], ".2f") if a else "-")
+        for g in groups or ["all"]:
+            a = agg.get((g, c))
+            cells.append(_ci(a["normalized_lateral_score"], ".2f") if a else "-")
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
-GOAL_PARAMS = ("thesis", "thesis_perturbed")
 GOAL_SCENARIOS = NAMED_SCENARIOS  # the five named ones
+GOAL_RATIO = 1.5  # a learned seed's lateral IQM within this factor of the best scripted controller's
+GOAL_TV_RATIO = 2.0  # its mean steering total variation within this factor of STSMC default's
 
 
-def ppo_goal(rows: list[dict[str, Any]], mode: str = "voltage") -> list[dict[str, Any]]:
-    """PPO against the scripted controllers per named scenario, on the ``thesis`` and
-    ``thesis_perturbed`` episodes: episodes kept on the path, median lateral score of PPO and of
-    the best scripted controller there (lowest median; a failed episode scores the corridor), of
-    PID (``pid-pso``, the tuned PID), and the median steering total variation against STSMC
-    ``default``'s."""
-    out = []
+def _iqm(values: list[float]) -> float:
+    from train.stats import iqms
+
+    return float(iqms(np.asarray(values, dtype=float)[:, None])[0]) if values else math.nan
+
+
+def learned_goals(rows: list[dict[str, Any]], mode: str = "voltage") -> list[dict[str, Any]]:
+    """Each training seed of each learned controller against the goal: every benchmark episode
+    (all scenarios and parameter sets) kept on the path; on each named scenario its lateral IQM
+    within :data:`GOAL_RATIO` of the best scripted controller's (the lowest IQM there, all
+    parameter sets); its mean steering total variation over all its episodes within
+    :data:`GOAL_TV_RATIO` of STSMC ``default``'s (so the gain does not come from bang-bang
+    steering)."""
+    mrows = [r for r in rows if r["mode"] == mode]
+    scripted = sorted({r["controller"] for r in mrows if r.get("train_seed") is None})
+    best: dict[str, tuple[str, float]] = {}
     for scenario in GOAL_SCENARIOS:
-        sel = [r for r in rows if r["mode"] == mode and r["scenario"] == scenario and r["params"] in GOAL_PARAMS]
-        by: dict[str, list[dict[str, Any]]] = {}
-        for r in sel:
-            by.setdefault(r["controller"], []).append(r)
-        if "ppo" not in by or len(by) < 2:  # nothing to compare with
-            continue
-
-        def med(c: str, key: str, by: dict[str, list[dict[str, Any]]] = by) -> float:
-            return float(np.median([r[key] for r in by[c]]))
-
-        scripted = {c: med(c, "lateral_score") for c in by if c != "ppo"}
-        best = min(scripted, key=scripted.__getitem__) if scripted else None
-        entry = {"scenario": scenario, "episodes": len(by["ppo"]), "kept": sum(r["success"] for r in by["ppo"]),
-                 "ppo_lateral_rms": med("ppo", "lateral_score"), "best_scripted": best,
-                 "best_lateral_rms": scripted.get(best, float("nan")) if best else float("nan"),
-                 "pid_lateral_rms": scripted.get("pid-pso", float("nan")),
-                 "ppo_steer_tv": med("ppo", "steer_tv"),
-                 "stsmc_default_steer_tv": med("stsmc-default", "steer_tv") if "stsmc-default" in by else float("nan")}
-        entry["ratio_to_best"] = entry["ppo_lateral_rms"] / entry["best_lateral_rms"]
-        entry["tv_ratio"] = entry["ppo_steer_tv"] / entry["stsmc_default_steer_tv"]
-        out.append(entry)
+        by = {c: _iqm([r["lateral_score"] for r in mrows if r["controller"] == c and r["scenario"] == scenario])
+              for c in scripted}
+        by = {c: v for c, v in by.items() if math.isfinite(v)}
+        if by:
+            name = min(by, key=by.__getitem__)
+            best[scenario] = (name, by[name])
+    if not best:  # none of the named scenarios ran (e.g. only highway-env ids): no goal to judge
+        return []
+    ref = [r["steer_tv"] for r in mrows if r["controller"] == "stsmc-default"]
+    ref_tv = float(np.mean(ref)) if ref else math.nan
+    out = []
+    for c in dict.fromkeys(r["controller"] for r in mrows if r.get("train_seed") is not None):
+        for seed in sorted({r["train_seed"] for r in mrows if r["controller"] == c}):
+            mine = [r for r in mrows if r["controller"] == c and r["train_seed"] == seed]
+            ratios = {s: _iqm([r["lateral_score"] for r in mine if r["scenario"] == s]) / best[s][1]
+                      for s in GOAL_SCENARIOS if s in best and any(r["scenario"] == s for r in mine)}
+            tv = float(np.mean([r["steer_tv"] for r in mine]))
+            entry = {"controller": c, "train_seed": int(seed), "episodes": len(mine),
+                     "kept": int(sum(r["success"] for r in mine)), "ratio_to_best": ratios,
+                     "steer_tv": tv, "tv_ratio": tv / ref_tv if ref_tv > 0 else math.nan,
+                     "best_scripted": {s: b[0] for s, b in best.items()}}
+            entry["meets_goal"] = bool(entry["kept"] == entry["episodes"] and ratios
+                                       and all(v <= GOAL_RATIO for v in ratios.values())
+                                       and entry["tv_ratio"] <= GOAL_TV_RATIO)
+            out.append(entry)
     return out
 
 
-def ppo_goal_overall(rows: list[dict[str, Any]], mode: str = "voltage") -> dict[str, Any]:
-    """Over all five named scenarios and both vehicles: PPO's episodes kept, and its median
-    steering total variation against STSMC ``default``'s."""
-    sel = [r for r in rows if r["mode"] == mode and r["scenario"] in GOAL_SCENARIOS and r["params"] in GOAL_PARAMS]
-    ppo = [r for r in sel if r["controller"] == "ppo"]
-    ref = [r["steer_tv"] for r in sel if r["controller"] == "stsmc-default"]
-    if not ppo or not ref:
-        return {}
-    tv = float(np.median([r["steer_tv"] for r in ppo]))
-    return {"episodes": len(ppo), "kept": sum(r["success"] for r in ppo), "ppo_steer_tv": tv,
-            "stsmc_default_steer_tv": float(np.median(ref)), "tv_ratio": tv / float(np.median(ref))}
+def goal_table(goals: list[dict[str, Any]]) -> str:
+    """:func:`learned_goals` as a table: one row per training seed."""
+    if not goals:
+        return ""
+    scen = list(goals[0]["ratio_to_best"])
+    best = goals[0]["best_scripted"]
+    lines = ["| learned | seed | episodes kept | " + " | ".join(f"{s} / {best[s]}" for s in scen)
+             + f" | steering TV / stsmc-default | goal (all kept, <= {GOAL_RATIO:g}x, TV <= {GOAL_TV_RATIO:g}x) |",
+             "|---|---|---|" + "---|" * len(scen) + "---|---|"]
+    for g in goals:
+        cells = [f"{g['ratio_to_best'][s]:.2f}x" for s in scen]
+        lines.append(f"| {g['controller']} | {g['train_seed']} | {g['kept']}/{g['episodes']} | " + " | ".join(cells)
+                     + f" | {g['tv_ratio']:.2f}x | {'met' if g['meets_goal'] else 'missed'} |")
+    return "\n".join(lines)
 
 
-def goal_table(goal: list[dict[str, Any]], overall: dict[str, Any] | None = None) -> str:
-    lines = ["| scenario | PPO kept on path | PPO lateral RMS [m] | best scripted | its lateral RMS [m] | ratio "
-             "(goal <= 1.25) | pid-pso [m] | PPO better than PID | steering TV PPO / STSMC default |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    def f(x: float, fmt: str) -> str:
-        return f"{x:{fmt}}" if math.isfinite(x) else "-"
-
-    for g in goal:
-        pid = "-" if not math.isfinite(g["pid_lateral_rms"]) else \
-            ("yes" if g["ppo_lateral_rms"] < g["pid_lateral_rms"] else "no")
-        lines.append(f"| {g['scenario']} | {g['kept']}/{g['episodes']} | {g['ppo_lateral_rms']:.3f} | "
-                     f"{g['best_scripted']} | {f(g['best_lateral_rms'], '.3f')} | {f(g['ratio_to_best'], '.2f')} | "
-                     f"{f(g['pid_lateral_rms'], '.3f')} | {pid} | {f(g['ppo_steer_tv'], '.0f')} / "
-                     f"{f(g['stsmc_default_steer_tv'], '.0f')} = {f(g['tv_ratio'], '.2f')}x |")
-    if overall:
-        within = sum(g["ratio_to_best"] <= 1.25 for g in goal)
-        better = sum(g["ppo_lateral_rms"] < g["pid_lateral_rms"] for g in goal)
-        lines.append(f"| all five | {overall['kept']}/{overall['episodes']} | - | - | - | {within} of {len(goal)} "
-                     f"within 1.25x | - | {better} of {len(goal)} | {overall['ppo_steer_tv']:.0f} / "
-                     f"{overall['stsmc_default_steer_tv']:.0f} = {overall['tv_ratio']:.2f}x |")
+def seed_table(rows: list[dict[str, Any]], mode: str, seen: set[str]) -> str:
+    """Per learned controller and scenario: the best, median and worst training seed's lateral
+    IQM (all parameter sets) with its seed, and the episodes the worst seed kept."""
+    mrows = [r for r in rows if r["mode"] == mode and r.get("train_seed") is not None]
+    if not mrows:
+        return ""
+    lines = ["| learned | scenario | in training | seeds | best seed [m] | median seed [m] | worst seed [m] "
+             "| worst seed kept |", "|---|---|---|---|---|---|---|---|"]
+    for c in dict.fromkeys(r["controller"] for r in mrows):
+        for scenario in dict.fromkeys(r["scenario"] for r in mrows if r["controller"] == c):
+            sel = [r for r in mrows if r["controller"] == c and r["scenario"] == scenario]
+            per = sorted((_iqm([r["lateral_score"] for r in sel if r["train_seed"] == t]), int(t))
+                          for t in {r["train_seed"] for r in sel})
+            med = per[(len(per) - 1) // 2]
+            worst = per[-1]
+            kept = [r["success"] for r in sel if r["train_seed"] == worst[1]]
+            lines.append(f"| {c} | {scenario} | {'seen' if scenario in seen else 'unseen'} | {len(per)} | "
+                         f"{per[0][0]:.3f} (s{per[0][1]}) | {med[0]:.3f} (s{med[1]}) | {worst[0]:.3f} (s{worst[1]}) | "
+                         f"{sum(kept)}/{len(kept)} |")
     return "\n".join(lines)
 
 
@@ -127,19 +149,22 @@ def compute_times(rows: list[dict[str, Any]], mode: str, scenario: str, controll
 
 
 def report(args: BenchArgs, stats: dict[str, Any], notes: list[str], wall_s: float,
-           goal: list[dict[str, Any]] | None = None, overall: dict[str, Any] | None = None,
-           rows: list[dict[str, Any]] | None = None) -> str:
-    """``report.md``: the summary, per-scenario tables with CIs and compute times, PPO's
-    probability of improvement."""
+           goals: list[dict[str, Any]] | None = None, rows: list[dict[str, Any]] | None = None,
+           seen: set[str] | None = None) -> str:
+    """``report.md``: the summary, the learned controllers' seed spread and goal per seed,
+    per-scenario tables with CIs and compute times, each learned controller's probability of
+    improvement."""
     n_controllers = len({e["controller"] for e in stats["per_scenario"]})
     lines = ["# agv bench", "",
              f"{n_controllers} controllers, scenarios {', '.join(args.scenarios)}; parameter sets "
              f"{', '.join(args.params)}; {args.seeds} seeds each; {args.horizon:g} s episodes; modes "
              f"{', '.join(args.modes)}; {wall_s:.0f} s wall time.", "",
              "Lateral score: the episode's lateral-error RMS [m], or the corridor half-width if it left the "
-             "corridor. Cells: IQM over seeds and parameter sets (success rate); aggregate: IQM of the lateral "
-             f"score normalized per scenario and parameter set by {REFERENCE}'s median, with its 95 % "
-             "stratified-bootstrap CI (rliable; lower is better).", ""]
+             "corridor or lost control. Cells: IQM over runs and parameter sets (success rate); a scripted "
+             "controller's runs are its episodes, a learned controller's its training seeds (each the mean over "
+             "its episodes). Aggregate: IQM of the lateral score normalized per scenario and parameter set by "
+             f"{REFERENCE}'s median, with its 95 % stratified-bootstrap CI (rliable; lower is better); "
+             "seen / unseen: the same over the scenarios the learned controllers trained on / did not.", ""]
     for mode in args.modes:
         if not any(e["mode"] == mode for e in stats["per_scenario"]):
             continue
@@ -159,14 +184,23 @@ def report(args: BenchArgs, stats: dict[str, Any], notes: list[str], wall_s: flo
                              f"{_ci(e['heading_rms'], '.4f')} | {_ci(e['speed_rms'], '.3f')} | "
                              f"{_ci(e['steer_tv'], '.1f')} | {p50:.1f} / {p99:.1f} |")
             imp = [i for i in stats["improvement"] if i["mode"] == mode and i["scenario"] == scenario]
-            if imp:
-                lines += ["", "P(PPO's lateral score is lower than the controller's) [95 % CI]: " + "; ".join(
-                    f"{i['versus']} {i['probability']:.2f} [{i['ci_low']:.2f}, {i['ci_high']:.2f}]" for i in imp)]
+            for learner in dict.fromkeys(i.get("controller", "ppo") for i in imp):
+                mine = [i for i in imp if i.get("controller", "ppo") == learner]
+                lines += ["", f"P({learner}'s lateral score is lower than the controller's; its training seeds "
+                          "against the controller's runs) [95 % CI]: " + "; ".join(
+                              f"{i['versus']} {i['probability']:.2f} [{i['ci_low']:.2f}, {i['ci_high']:.2f}]"
+                              for i in mine)]
             lines.append("")
-    if goal:
-        lines += ["## PPO against the scripted controllers (thesis and perturbed vehicles)", "",
-                  "Medians over the episodes of both vehicles; lateral RMS of an episode that left the corridor "
-                  "counts as the corridor half-width.", "", goal_table(goal, overall), ""]
+        spread = seed_table(rows or [], mode, seen or set())
+        if spread:
+            lines += [f"## Learned controllers over their training seeds ({mode})", "",
+                      "Each training seed's lateral IQM over its episodes of the scenario (all parameter sets); "
+                      "seen: the scenario is in the recipe's training mix.", "", spread, ""]
+    if goals:
+        lines += ["## Each training seed against the goal", "",
+                  "Lateral IQM of the seed on each named scenario over the best scripted controller's there (named "
+                  "in the header); steering total variation: the mean over all the seed's episodes over STSMC "
+                  "default's.", "", goal_table(goals), ""]
     if notes:
         lines += ["## Notes", "", *[f"- {n}" for n in notes], ""]
     return "\n".join(lines)

@@ -1,7 +1,8 @@
 """The benchmark's statistics, as RL evaluation now expects (rliable, Agarwal et al. 2021):
 interquartile means (IQM), 95 % stratified-bootstrap confidence intervals and probabilities of
-improvement, over (runs x tasks) score matrices whose runs are seeds and whose tasks are the
-parameter sets (the bootstrap's strata). Lower scores are better for every metric.
+improvement, over (runs x tasks) score matrices whose tasks are the parameter sets (the
+bootstrap's strata) and whose runs are a scripted controller's episodes or a learned
+controller's training seeds (:func:`score_matrix`). Lower scores are better for every metric.
 
 >>> import numpy as np
 >>> iqm_ci(np.arange(1.0, 9.0).reshape(4, 2), reps=200)[0]  # drops 2 values at each end
@@ -18,17 +19,31 @@ import numpy as np
 
 from train.registry import REFERENCE
 
-__all__ = ["BOOTSTRAP_REPS", "STAT_METRICS", "improvement", "iqm_ci", "iqms", "probability_of_improvement",
-           "score_matrix", "seeded_global_numpy", "statistics"]
+__all__ = ["BOOTSTRAP_REPS", "STAT_METRICS", "improvement", "iqm_ci", "iqms", "is_learned",
+           "probability_of_improvement", "score_matrix", "seeded_global_numpy", "statistics"]
 
 BOOTSTRAP_REPS = 2000
 STAT_METRICS = ("lateral_score", "heading_rms", "speed_rms", "steer_tv")
 
 
+def is_learned(rows: list[dict[str, Any]]) -> bool:
+    """Whether the rows are a learned controller's: their runs are training seeds."""
+    return any(r.get("train_seed") is not None for r in rows)
+
+
 def score_matrix(rows: list[dict[str, Any]], key: str, params: Sequence[str]) -> np.ndarray:
-    """(runs, tasks) scores of ``key``: runs the seeds (sorted), tasks ``params`` in that order
-    (rliable's layout)."""
-    cols = [[r[key] for r in sorted((r for r in rows if r["params"] == p), key=lambda r: r["seed"])] for p in params]
+    """(runs, tasks) scores of ``key`` of one controller, tasks ``params`` in that order
+    (rliable's layout). A scripted controller's runs are its episodes (seeds, sorted); a learned
+    controller's runs are its training seeds (sorted), each scoring the mean of ``key`` over its
+    episodes of the task: the variation rliable's intervals are about is between independent
+    training runs, not between evaluation episodes of one run."""
+    if is_learned(rows):
+        seeds = sorted({r["train_seed"] for r in rows})
+        cols = [[float(np.mean([r[key] for r in rows if r["params"] == p and r["train_seed"] == t])) for t in seeds]
+                for p in params]
+    else:
+        cols = [[r[key] for r in sorted((r for r in rows if r["params"] == p), key=lambda r: r["seed"])]
+                for p in params]
     return np.asarray(cols, dtype=float).T
 
 
@@ -99,24 +114,29 @@ def _mean_metrics(scores: np.ndarray) -> np.ndarray:
 
 
 def statistics(rows: list[dict[str, Any]], reps: int = BOOTSTRAP_REPS, reference: str = REFERENCE,
-               learned: str = "ppo") -> dict[str, Any]:
+               groups: dict[str, Sequence[str]] | None = None) -> dict[str, Any]:
     """The benchmark's statistics from its tidy episode rows (keys ``mode``, ``scenario``,
-    ``controller``, ``params``, ``seed``, the metrics of :data:`STAT_METRICS` and ``success``).
+    ``controller``, ``params``, ``seed``, ``train_seed`` (None for a scripted controller), the
+    metrics of :data:`STAT_METRICS` and ``success``).
 
+    :param groups: scenario groups that get an aggregate of their own besides ``all`` (e.g.
+        ``{"seen": [...], "unseen": [...]}``: the scenarios learned controllers trained on and not)
     :return: ``per_scenario``: per mode, scenario and controller the IQM and 95 % CI of every
         metric of :data:`STAT_METRICS` and the success rate with its CI (one stratified bootstrap
-        for all); ``improvement``: ``learned``'s probability of improvement on each other
-        controller (lateral score) with its CI; ``aggregate``: per controller the IQM and CI over
-        scenarios of the lateral score normalized per (scenario, parameter set) by
-        ``reference``'s median there, and its success rate
+        for all; a learned controller's over its training seeds); ``improvement``: each learned
+        controller's probability of improvement on each other controller (lateral score) with
+        its CI; ``aggregate``: per scenario group (``all`` first) and controller the IQM and CI
+        over the group's scenarios of the lateral score normalized per (scenario, parameter set)
+        by ``reference``'s median there, and its success rate
     """
     out: dict[str, Any] = {"per_scenario": [], "improvement": [], "aggregate": []}
     for mode in sorted({r["mode"] for r in rows}):
         mrows = [r for r in rows if r["mode"] == mode]
         controllers = list(dict.fromkeys(r["controller"] for r in mrows))
+        learned = [c for c in controllers if is_learned([r for r in mrows if r["controller"] == c])]
         scenarios = list(dict.fromkeys(r["scenario"] for r in mrows))
         params = list(dict.fromkeys(r["params"] for r in mrows))
-        normalized: dict[str, list[np.ndarray]] = {c: [] for c in controllers}
+        normalized: dict[str, dict[str, np.ndarray]] = {c: {} for c in controllers}
         for scenario in scenarios:
             srows = [r for r in mrows if r["scenario"] == scenario]
             mats = {c: np.stack([score_matrix([r for r in srows if r["controller"] == c], k, params)
@@ -124,7 +144,8 @@ def statistics(rows: list[dict[str, Any]], reps: int = BOOTSTRAP_REPS, reference
             for c in controllers:
                 point, ci = _bootstrap(mats[c], _mean_metrics, reps, 0)
                 entry: dict[str, Any] = {"mode": mode, "scenario": scenario, "controller": c,
-                                         "episodes": int(mats[c][..., 0].size)}
+                                         "episodes": sum(r["controller"] == c for r in srows),
+                                         "runs": int(mats[c].shape[0])}
                 for k, key in enumerate(STAT_METRICS):
                     entry[key] = {"iqm": point[k], "ci_low": ci[0, k], "ci_high": ci[1, k]}
                 entry["success"] = {"rate": point[-1], "ci_low": ci[0, -1], "ci_high": ci[1, -1]}
@@ -133,18 +154,27 @@ def statistics(rows: list[dict[str, Any]], reps: int = BOOTSTRAP_REPS, reference
             if reference in lateral:
                 ref = np.median(lateral[reference], axis=0)  # per task
                 for c in controllers:
-                    normalized[c].append(lateral[c] / np.maximum(ref, 1e-9))
-            if learned in lateral:
+                    normalized[c][scenario] = lateral[c] / np.maximum(ref, 1e-9)
+            for learner in learned:
                 for c in controllers:
-                    if c != learned:
-                        pt, lo, hi = improvement(lateral[learned], lateral[c], reps)
-                        out["improvement"].append({"mode": mode, "scenario": scenario, "versus": c,
-                                                   "probability": pt, "ci_low": lo, "ci_high": hi})
-        for c in controllers:
-            if normalized[c]:
-                pt, lo, hi = iqm_ci(np.concatenate(normalized[c], axis=1), reps)
-                out["aggregate"].append({"mode": mode, "controller": c, "normalized_lateral_score":
-                                         {"iqm": pt, "ci_low": lo, "ci_high": hi},
-                                         "success_rate": float(np.mean([r["success"] for r in mrows
-                                                                        if r["controller"] == c]))})
+                    if c != learner:
+                        pt, lo, hi = improvement(lateral[learner], lateral[c], reps)
+                        out["improvement"].append({"mode": mode, "scenario": scenario, "controller": learner,
+                                                   "versus": c, "probability": pt, "ci_low": lo, "ci_high": hi})
+        for group, members in {"all": scenarios, **(groups or {})}.items():
+            names = [s for s in scenarios if s in members]
+            for c in controllers:
+                parts = [normalized[c][s] for s in names if s in normalized[c]]
+                if not parts:
+                    continue
+                scores = np.concatenate(parts, axis=1)
+                pt, lo, hi = iqm_ci(scores, reps)
+                entry = {"mode": mode, "group": group, "scenarios": names, "controller": c,
+                         "normalized_lateral_score": {"iqm": pt, "ci_low": lo, "ci_high": hi},
+                         "success_rate": float(np.mean([r["success"] for r in mrows
+                                                        if r["controller"] == c and r["scenario"] in names]))}
+                if c in learned:  # each training seed's own aggregate: the points beside the CI
+                    seeds = sorted({r["train_seed"] for r in mrows if r["controller"] == c})
+                    entry["per_seed"] = {int(t): float(iqms(scores[k][:, None])[0]) for k, t in enumerate(seeds)}
+                out["aggregate"].append(entry)
     return out

@@ -1,6 +1,7 @@
 """Trained policies as predictors: an SB3 model with its observation normalization inside,
 behind the controllers' ``predict`` protocol, loaded from a run folder or from the policies
-shipped with the package (``train/policies/<mode>/``), and ``agv export``.
+shipped with the package (``train/policies/<algo>/<mode>/s<seed>/``: every training seed of
+one recorded recipe), and ``agv export``.
 """
 
 from __future__ import annotations
@@ -15,8 +16,9 @@ import numpy as np
 
 from agv_env.files import atomic_path
 
-__all__ = ["ALGORITHMS", "POLICIES_DIR", "SHIPPED_FILES", "TrainedPolicy", "default_policy_modes", "export_policy",
-           "load_default_policy", "load_policy", "saved_algorithm"]
+__all__ = ["ALGORITHMS", "POLICIES_DIR", "SHIPPED_ALGOS", "SHIPPED_FILES", "TrainedPolicy", "default_policy_modes",
+           "export_policy", "load_default_policies", "load_default_policy", "load_policy", "policy_dir",
+           "saved_algorithm", "shipped_seeds", "training_scenarios"]
 
 
 class TrainedPolicy:
@@ -109,7 +111,9 @@ def load_policy(path: str | Path, normalized: bool = True, model_file: str = "mo
                          "and acts wrongly on raw ones; copy the run's vecnormalize.pkl beside model.zip, or pass "
                          "normalized=False for a model trained without VecNormalize")
     algorithm = getattr(stable_baselines3, saved_algorithm(model_path).upper())
-    model = algorithm.load(model_path, device="cpu")
+    # the learning-rate schedule is pickled by its module path, which a predictor never calls: a
+    # placeholder keeps models loadable across renames of the training code
+    model = algorithm.load(model_path, device="cpu", custom_objects={"learning_rate": 0.0, "lr_schedule": _no_rate})
     stats = None
     if normalized:
         with open(stats_path, "rb") as fh:
@@ -121,32 +125,81 @@ def load_policy(path: str | Path, normalized: bool = True, model_file: str = "mo
     return TrainedPolicy(model, stats, mode)
 
 
+def _no_rate(_: float) -> float:
+    return 0.0
+
+
 POLICIES_DIR = Path(__file__).parent / "policies"
 SHIPPED_FILES = ("model.zip", "vecnormalize.pkl", "args.json", "training.json", "curve.png")
+#: the learned algorithms a policy may ship for (``train/policies/<algo>/<mode>/s<seed>/``)
+SHIPPED_ALGOS = ("ppo", "sac", "td3")
 
 
-def default_policy_modes() -> tuple[str, ...]:
-    """The action modes a default policy ships for."""
-    return tuple(sorted(p.name for p in POLICIES_DIR.iterdir() if (p / "model.zip").is_file())) \
-        if POLICIES_DIR.is_dir() else ()
+def policy_dir(algo: str, action_mode: str, seed: int) -> Path:
+    """The folder of one shipped policy: ``train/policies/<algo>/<action_mode>/s<seed>``."""
+    return POLICIES_DIR / algo / action_mode / f"s{seed}"
 
 
-def load_default_policy(action_mode: str = "voltage") -> TrainedPolicy:
-    """The shipped PPO policy for ``action_mode`` (trained by ``agv train``; its command, seed,
-    wall time, machine and learning curve lie beside it in ``train/policies/<mode>/``), as a
-    predictor with the controllers' ``predict``. CPU only, no network.
+def shipped_seeds(algo: str = "ppo", action_mode: str = "voltage") -> tuple[int, ...]:
+    """The training seeds shipped for ``algo`` in ``action_mode`` (every seed of its recipe), sorted."""
+    folder = POLICIES_DIR / algo / action_mode
+    if not folder.is_dir():
+        return ()
+    return tuple(sorted(int(p.name[1:]) for p in folder.iterdir()
+                        if p.name[:1] == "s" and p.name[1:].isdigit() and (p / "model.zip").is_file()))
+
+
+def default_policy_modes(algo: str = "ppo") -> tuple[str, ...]:
+    """The action modes ``algo`` ships policies for."""
+    folder = POLICIES_DIR / algo
+    return tuple(sorted(p.name for p in folder.iterdir() if shipped_seeds(algo, p.name))) if folder.is_dir() else ()
+
+
+def _check_shipped(algo: str, action_mode: str) -> tuple[int, ...]:
+    from agv_env.validation import choice
+
+    choice("algo", algo, SHIPPED_ALGOS)
+    seeds = shipped_seeds(algo, action_mode)
+    if not seeds:
+        modes = default_policy_modes(algo)
+        raise ValueError(f"no default {algo} policy for action_mode {action_mode!r}; "
+                         f"shipped: {', '.join(modes) or 'none'}")
+    return seeds
+
+
+def load_default_policy(action_mode: str = "voltage", algo: str = "ppo", seed: int = 0) -> TrainedPolicy:
+    """One shipped policy: training seed ``seed`` of ``algo``'s recipe in ``action_mode`` (trained
+    by ``agv train``; its command, wall time, machine and learning curve lie beside it in
+    ``train/policies/<algo>/<mode>/s<seed>/``), as a predictor with the controllers' ``predict``.
+    CPU only, no network. One seed is an anecdote: :func:`load_default_policies` gives them all.
 
     :param action_mode: ``"voltage"`` or ``"setpoint"``
+    :param algo: ``"ppo"``, ``"sac"`` or ``"td3"``
+    :param seed: a training seed of :func:`shipped_seeds`
     """
-    modes = default_policy_modes()
-    if action_mode not in modes:
-        raise ValueError(f"no default policy for action_mode {action_mode!r}; shipped: {', '.join(modes) or 'none'}")
-    return load_policy(POLICIES_DIR / action_mode)
+    seeds = _check_shipped(algo, action_mode)
+    if seed not in seeds:
+        raise ValueError(f"no {algo} {action_mode} policy of training seed {seed!r}; shipped seeds: "
+                         f"{', '.join(map(str, seeds))}")
+    return load_policy(policy_dir(algo, action_mode, seed))
+
+
+def load_default_policies(action_mode: str = "voltage", algo: str = "ppo") -> dict[int, TrainedPolicy]:
+    """Every shipped training seed of ``algo``'s recipe in ``action_mode``: {seed: predictor}."""
+    return {seed: load_policy(policy_dir(algo, action_mode, seed)) for seed in _check_shipped(algo, action_mode)}
+
+
+def training_scenarios(policy_folder: str | Path) -> tuple[str, ...]:
+    """The scenarios a run trained on (its ``args.json``), () if it does not say."""
+    args_file = Path(policy_folder) / "args.json"
+    if not args_file.is_file():
+        return ()
+    return tuple(json.loads(args_file.read_text()).get("scenario", ()))
 
 
 def export_policy(run_dir: str | Path, dest: str | Path) -> Path:
     """Copy a finished run's :data:`SHIPPED_FILES` into ``dest`` (each atomically), e.g.
-    ``train/policies/voltage`` to ship it as the default policy of its mode."""
+    ``train/policies/ppo/voltage/s3`` to ship it as training seed 3 of its recipe."""
     src, out = Path(run_dir), Path(dest)
     missing = [f for f in SHIPPED_FILES if not (src / f).is_file()]
     if missing:

@@ -13,7 +13,7 @@ import pytest
 
 from train.bench import SCENARIOS, BenchArgs, bench, quick
 from train.cli import main
-from train.registry import DEFAULT_CONTROLLERS
+from train.registry import DEFAULT_CONTROLLERS, LEARNED, learned_seeds
 from train.stats import improvement, iqm_ci
 
 
@@ -67,25 +67,43 @@ def test_bench_quick_end_to_end(tmp_path: Path) -> None:
             "timeseries_constant_heading.png", "step_response.png", "aggregate.png", "robustness.png"} <= files
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary folder left
     rows = list(csv.DictReader((out / "results.csv").open()))
-    assert len(rows) == len(DEFAULT_CONTROLLERS) * len(SCENARIOS) * 3 * 3 == results["episodes"]
-    for c in DEFAULT_CONTROLLERS:  # every controller on every scenario and parameter set
+    # a learned controller runs once per shipped training seed; one with none shipped is skipped, saying so
+    seeds = {c: learned_seeds(c, "voltage") for c in LEARNED}
+    ran = [c for c in DEFAULT_CONTROLLERS if c not in LEARNED or seeds[c]]
+    for c in set(DEFAULT_CONTROLLERS) - set(ran):
+        assert any(n.startswith(f"{c} (voltage) skipped: no shipped {c} policy") for n in results["notes"])
+    per = {c: len(seeds[c]) if c in LEARNED else 1 for c in ran}
+    assert len(rows) == sum(per.values()) * len(SCENARIOS) * 3 * 3 == results["episodes"]
+    for c in ran:  # every controller on every scenario and parameter set
         assert {(r["scenario"], r["params"]) for r in rows if r["controller"] == c} == {
             (s, p) for s in SCENARIOS for p in ("thesis", "thesis_perturbed", "randomized")}
+        want = {str(t) for t in seeds[c]} if c in LEARNED else {""}
+        assert {r["train_seed"] for r in rows if r["controller"] == c} == want
     for r in rows:
         for key in ("lateral_score", "heading_rms", "speed_rms", "steer_tv"):
             assert math.isfinite(float(r[key])), (r["controller"], key)
     data = json.loads((out / "results.json").read_text(), parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
     stats = data["statistics"]
-    assert len(stats["per_scenario"]) == len(DEFAULT_CONTROLLERS) * len(SCENARIOS)
+    assert len(stats["per_scenario"]) == len(ran) * len(SCENARIOS)
     for e in stats["per_scenario"]:
         for key in ("lateral_score", "heading_rms", "speed_rms", "steer_tv"):
             assert e[key]["ci_low"] <= e[key]["iqm"] + 1e-12 and e[key]["iqm"] <= e[key]["ci_high"] + 1e-12
             assert all(math.isfinite(e[key][k]) for k in ("iqm", "ci_low", "ci_high"))
-    assert len(stats["improvement"]) == (len(DEFAULT_CONTROLLERS) - 1) * len(SCENARIOS)
-    assert {a["controller"] for a in stats["aggregate"]} == set(DEFAULT_CONTROLLERS)
+    learned = [c for c in ran if c in LEARNED]
+    assert len(stats["improvement"]) == len(learned) * (len(ran) - 1) * len(SCENARIOS)
+    # seen / unseen: the shipped recipes train on these; the held-aside roads and the circle never
+    assert {"constant_heading", "random_road"} <= set(data["seen_in_training"])
+    assert not {"held_out_road", "circle", "sine_heading"} & set(data["seen_in_training"])
+    for group in ("all", "seen", "unseen"):
+        assert {a["controller"] for a in stats["aggregate"] if a["group"] == group} == set(ran)
+    for a in stats["aggregate"]:
+        assert ("per_seed" in a) == (a["controller"] in LEARNED)
     assert "| ppo |" in results["table"] and "| stsmc-pso |" in results["table"]
     report = (out / "report.md").read_text()
-    assert "P(PPO's lateral score is lower" in report and "nan" not in report.lower()
+    assert "P(ppo's lateral score is lower" in report and "nan" not in report.lower()
+    assert "## Learned controllers over their training seeds" in report and "| ppo | held_out_road | unseen |" in report
+    goals = data["learned_goals"]
+    assert sorted(g["train_seed"] for g in goals if g["controller"] == "ppo") == list(seeds["ppo"])
     # a second run into the same folder refuses, and loses nothing
     before = (out / "results.json").read_bytes()
     with pytest.raises(ValueError, match="not empty"):

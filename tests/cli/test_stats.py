@@ -26,35 +26,54 @@ SCENARIOS = ("circle", "figure_eight")
 CONTROLLERS = ("stsmc-pso", "pid-pso", "ppo")
 
 
+TRAIN_SEEDS = 3  # ppo's training runs, each evaluated on every episode
+
+
 def _rows() -> list[dict[str, object]]:
-    """Known episodes: per (controller, scenario, task) a scale, times seeded noise; a few failures."""
+    """Known episodes: per (controller, scenario, task) a scale, times seeded noise; a few
+    failures. ``ppo`` is a learned controller: every episode once per training seed, each seed
+    with its own offset."""
     rng = np.random.default_rng(42)
     rows = []
     for c_i, c in enumerate(CONTROLLERS):
         for s_i, s in enumerate(SCENARIOS):
             for p_i, p in enumerate(PARAMS):
                 scale = (1 + c_i) * (1 + 3 * p_i) * (1 + s_i)  # the tasks differ by up to 7x
-                for seed in reversed(range(SEEDS)):  # out of order: the matrix must sort by seed
-                    success = not (c == "pid-pso" and seed == 3 and p == "randomized")
-                    row: dict[str, object] = {"controller": c, "mode": "voltage", "scenario": s, "params": p,
-                                              "seed": seed, "success": success}
-                    for k, key in enumerate(STAT_METRICS):
-                        row[key] = float(scale * (k + 1) * rng.uniform(0.5, 1.5))
-                    rows.append(row)
+                for train_seed in (range(TRAIN_SEEDS) if c == "ppo" else [None]):
+                    offset = 1.0 if train_seed is None else 1.0 + 0.5 * train_seed
+                    for seed in reversed(range(SEEDS)):  # out of order: the matrix must sort by seed
+                        success = not (c == "pid-pso" and seed == 3 and p == "randomized") and \
+                            not (train_seed == 2 and seed == 0)
+                        row: dict[str, object] = {"controller": c, "mode": "voltage", "scenario": s, "params": p,
+                                                  "train_seed": train_seed, "seed": seed, "success": success}
+                        for k, key in enumerate(STAT_METRICS):
+                            row[key] = float(offset * scale * (k + 1) * rng.uniform(0.5, 1.5))
+                        rows.append(row)
     return rows
 
 
 def _from_csv(rows: list[dict[str, object]]) -> list[dict[str, object]]:
-    """The rows as the benchmark writes and a reader parses them."""
+    """The rows as the benchmark writes and a reader parses them (an empty ``train_seed``: a
+    scripted controller)."""
     parsed = []
     for r in csv.DictReader(io.StringIO(write_csv(rows))):
         parsed.append({**r, "seed": int(r["seed"]), "success": r["success"] == "True",
+                       "train_seed": int(r["train_seed"]) if r["train_seed"] else None,
                        **{k: float(r[k]) for k in STAT_METRICS}})
     return parsed
 
 
 def _matrix(rows: list[dict[str, object]], controller: str, scenario: str, key: str) -> np.ndarray:
-    """(runs = seeds, tasks = parameter sets), by hand."""
+    """(runs, tasks = parameter sets), by hand: a scripted controller's runs are its seeds, ppo's
+    its training seeds, each the mean over its episodes."""
+    if controller == "ppo":
+        m = np.zeros((TRAIN_SEEDS, len(PARAMS)))
+        for t in range(TRAIN_SEEDS):
+            for p_i, p in enumerate(PARAMS):
+                m[t, p_i] = np.mean([float(r[key]) for r in rows  # type: ignore[arg-type]
+                                     if r["controller"] == "ppo" and r["scenario"] == scenario and r["params"] == p
+                                     and r["train_seed"] == t])
+        return m
     m = np.zeros((SEEDS, len(PARAMS)))
     for r in rows:
         if r["controller"] == controller and r["scenario"] == scenario:
@@ -117,13 +136,16 @@ def test_per_scenario_iqm_and_ci_equal_rliables(case) -> None:  # type: ignore[n
         got = entry["success"]
         np.testing.assert_allclose([got["rate"], got["ci_low"], got["ci_high"]], [point[-1], lo[-1], hi[-1]],
                                    rtol=1e-12)
-        assert entry["episodes"] == SEEDS * len(PARAMS)
+        learned = entry["controller"] == "ppo"
+        assert entry["episodes"] == (TRAIN_SEEDS if learned else 1) * SEEDS * len(PARAMS)
+        assert entry["runs"] == (TRAIN_SEEDS if learned else SEEDS)  # the CI is over training seeds
 
 
 def test_probability_of_improvement_equals_rliables(case) -> None:  # type: ignore[no-untyped-def]
     from rliable import metrics
 
     rows, res = case
+    assert {i["controller"] for i in res["improvement"]} == {"ppo"}  # the learned one, against the others
     found = {(i["scenario"], i["versus"]): i for i in res["improvement"]}
     assert set(found) == {(s, c) for s in SCENARIOS for c in CONTROLLERS if c != "ppo"}
     for (scenario, versus), entry in found.items():
@@ -141,6 +163,7 @@ def test_aggregate_normalizes_by_the_reference_median_per_task(case) -> None:  #
 
     rows, res = case
     for entry in res["aggregate"]:
+        assert entry["group"] == "all"
         blocks = []
         for s in SCENARIOS:
             ref = np.median(_matrix(rows, "stsmc-pso", s, "lateral_score"), axis=0)  # per task
@@ -164,8 +187,71 @@ def test_the_report_table_reads_back_from_results_csv(case) -> None:  # type: ig
         for scenario, cell in zip(SCENARIOS, values):
             m = re.fullmatch(r"([0-9.]+) \(([0-9]+) %\)", cell)
             assert m, cell
-            lateral = [float(r["lateral_score"]) for r in rows  # type: ignore[arg-type]
-                       if r["controller"] == controller and r["scenario"] == scenario]
+            # a learned controller's IQM is over its training seeds' means, a scripted one's over episodes
+            lateral = _matrix(rows, controller, scenario, "lateral_score").ravel()
             kept = [bool(r["success"]) for r in rows if r["controller"] == controller and r["scenario"] == scenario]
             assert float(m.group(1)) == pytest.approx(sps.trim_mean(lateral, 0.25), abs=5e-4)
             assert int(m.group(2)) == round(100 * np.mean(kept))
+
+
+def test_scenario_groups_get_their_own_aggregate_and_each_training_seed_its_point(case) -> None:  # type: ignore[no-untyped-def]
+    from train.stats import iqms
+
+    rows, res = case
+    grouped = statistics(rows, reps=REPS, groups={"seen": ["circle"], "unseen": ["figure_eight"]})
+    by = {(a["group"], a["controller"]): a for a in grouped["aggregate"]}
+    assert {g for g, _ in by} == {"all", "seen", "unseen"}
+    for group, scen in (("seen", "circle"), ("unseen", "figure_eight")):
+        ref = np.median(_matrix(rows, "stsmc-pso", scen, "lateral_score"), axis=0)
+        norm = _matrix(rows, "ppo", scen, "lateral_score") / ref
+        entry = by[(group, "ppo")]
+        assert entry["scenarios"] == [scen]
+        assert entry["normalized_lateral_score"]["iqm"] == pytest.approx(float(iqms(norm[..., None])[0]))
+        # one point per training seed: its own IQM over the group's tasks; seed 2 is 2x seed 0 on average
+        pts = entry["per_seed"]
+        assert sorted(pts) == list(range(TRAIN_SEEDS))
+        for t in range(TRAIN_SEEDS):
+            assert pts[t] == pytest.approx(float(sps.trim_mean(norm[t], 0.25)))
+        assert pts[2] > pts[0]
+        assert "per_seed" not in by[(group, "stsmc-pso")]
+    # the ungrouped statistics are the "all" group of the grouped ones
+    assert [a for a in grouped["aggregate"] if a["group"] == "all"] == res["aggregate"]
+
+
+def test_each_training_seed_is_judged_against_the_goal_and_the_spread_table_names_its_seeds() -> None:
+    from train.report import learned_goals, seed_table
+
+    def row(c: str, s: str, lat: float, tv: float, ok: bool = True, t: int | None = None, seed: int = 0) -> dict:
+        return {"controller": c, "mode": "voltage", "scenario": s, "params": "thesis", "seed": seed, "train_seed": t,
+                "success": ok, "lateral_score": lat, "steer_tv": tv}
+
+    named = ("sine_heading", "constant_heading", "circle", "double_lane_change", "figure_eight")
+    rows = []
+    for s in named:
+        for seed in range(4):
+            rows += [row("mpc", s, 0.1, 30.0, seed=seed), row("lqr", s, 0.2, 40.0, seed=seed),
+                     row("stsmc-default", s, 0.3, 50.0, seed=seed)]
+            rows += [row("ppo", s, 0.14, 60.0, t=0, seed=seed),  # 1.4x mpc, 1.2x TV: met
+                     row("ppo", s, 0.16 if s == "circle" else 0.1, 60.0, t=1, seed=seed),  # 1.6x on the circle
+                     row("ppo", s, 0.1, 110.0, t=2, seed=seed),  # TV 2.2x: bang-bang
+                     row("ppo", s, 0.1, 50.0, ok=seed != 3 or s != "sine_heading", t=3, seed=seed)]  # one lost
+    rows.append(row("ppo", "held_out_road", 4.0, 50.0, t=1))
+    goals = {g["train_seed"]: g for g in learned_goals(rows)}
+    assert [goals[t]["meets_goal"] for t in range(4)] == [True, False, False, False]
+    assert goals[0]["ratio_to_best"]["circle"] == pytest.approx(1.4) and goals[0]["best_scripted"]["circle"] == "mpc"
+    assert goals[1]["ratio_to_best"]["circle"] == pytest.approx(1.6)
+    assert goals[2]["tv_ratio"] == pytest.approx(110.0 / 50.0)
+    assert goals[3]["kept"] == goals[3]["episodes"] - 1
+    table = seed_table(rows, "voltage", seen={"constant_heading"})
+    assert "| ppo | circle | unseen | 4 | 0.100 (s2) | 0.100 (s3) | 0.160 (s1) | 4/4 |" in table
+    assert "| ppo | constant_heading | seen |" in table
+    assert "| ppo | sine_heading | unseen | 4 | 0.100 (s1) | 0.100 (s2) | 0.140 (s0) | 4/4 |" in table
+
+
+def test_no_goal_is_judged_where_no_named_scenario_ran() -> None:
+    from train.report import goal_table, learned_goals
+
+    rows = [{"controller": c, "mode": "voltage", "scenario": "agv_env/Highway-v0", "params": "thesis", "seed": 0,
+             "train_seed": t, "success": True, "lateral_score": 0.1, "steer_tv": 10.0}
+            for c, t in (("mpc", None), ("stsmc-default", None), ("ppo", 0))]
+    assert learned_goals(rows) == [] and goal_table([]) == ""

@@ -119,7 +119,7 @@ def test_registry_names_build_their_controllers_and_refuse_unknown_ones() -> Non
 def test_train_help_comes_from_field_metadata_for_every_field() -> None:
     import argparse
 
-    from train.ppo import TrainArgs, add_arguments
+    from train.learn import TrainArgs, add_arguments
 
     parser = argparse.ArgumentParser()
     add_arguments(parser)

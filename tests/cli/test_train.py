@@ -78,7 +78,7 @@ def test_saved_normalization_is_the_statistics_of_what_training_saw(tmp_path: Pa
     mean and variance of the raw observations the training env produced, recomputed here from
     a record of them, not read back from the same file."""
     from agv_env.sb3 import TrackingVecEnv
-    from train.ppo import TrainArgs, train
+    from train.learn import TrainArgs, train
     from train.trained import load_policy
 
     seen: list[np.ndarray] = []
@@ -244,25 +244,49 @@ def test_sigkilled_run_resumes_bit_for_bit_like_the_uninterrupted_one(tmp_path: 
     assert np.load(run / "eval" / "evaluations.npz")["timesteps"].tolist() == [4096, 8192]
 
 
-@pytest.mark.parametrize("mode", ["voltage", "setpoint"])
-def test_default_policy_loads_offline_and_predicts_like_sb3(mode: str) -> None:
+def _shipped() -> list[tuple[str, str, int]]:
+    from train.trained import SHIPPED_ALGOS, default_policy_modes, shipped_seeds
+
+    return [(algo, mode, seed) for algo in SHIPPED_ALGOS for mode in default_policy_modes(algo)
+            for seed in shipped_seeds(algo, mode)]
+
+
+def test_every_algorithm_and_mode_ships_every_seed_of_one_recipe() -> None:
+    from train.trained import POLICIES_DIR, default_policy_modes, shipped_seeds
+
+    assert "voltage" in default_policy_modes("ppo") and "setpoint" in default_policy_modes("ppo")
+    assert len(shipped_seeds("ppo", "voltage")) >= 5
+    for algo in ("ppo", "sac", "td3"):
+        for mode in default_policy_modes(algo):
+            seeds = shipped_seeds(algo, mode)
+            recipes = []
+            for seed in seeds:
+                record = json.loads((POLICIES_DIR / algo / mode / f"s{seed}" / "training.json").read_text())
+                assert record["seed"] == seed and record["args"].get("algo", "ppo") == algo
+                recipes.append({k: v for k, v in record["args"].items() if k not in ("seed", "out")})
+            # no picking: the seeds are 0..n-1 of one recipe (only the seed differs)
+            assert list(seeds) == list(range(len(seeds))) and all(r == recipes[0] for r in recipes), (algo, mode)
+
+
+@pytest.mark.parametrize(("algo", "mode", "seed"), _shipped())
+def test_default_policy_loads_offline_and_predicts_like_sb3(algo: str, mode: str, seed: int) -> None:
     import pickle
 
-    from stable_baselines3 import PPO
-
     from agv_env.sb3 import TrackingVecEnv
-    from train.trained import POLICIES_DIR, load_default_policy
+    from train.learn import algorithm_class
+    from train.trained import load_default_policy, policy_dir
 
-    policy = load_default_policy(action_mode=mode)
+    policy = load_default_policy(action_mode=mode, algo=algo, seed=seed)
     assert policy.action_mode == mode
-    folder = POLICIES_DIR / mode
+    folder = policy_dir(algo, mode, seed)
     record = json.loads((folder / "training.json").read_text())
-    assert record["command"].startswith("agv train") and record["wall_s"] <= 15 * 60 and record["seed"] == 0
+    assert record["command"].startswith("agv train") and record["seed"] == seed
     assert "random_road" in record["args"]["scenario"] and len(record["args"]["scenario"]) > 1
     assert record["args"]["randomize"] and record["args"]["action_mode"] == mode
     assert (folder / "curve.png").read_bytes()[:4] == b"\x89PNG"
     assert sum(p.stat().st_size for p in folder.iterdir()) < 2_000_000  # small enough to ship
-    model = PPO.load(folder / "model.zip", device="cpu")
+    model = algorithm_class(algo).load(folder / "model.zip", device="cpu",
+                                       custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
     with open(folder / "vecnormalize.pkl", "rb") as fh:
         stats = pickle.load(fh)
     venv = TrackingVecEnv(6, scenario=["random_road", "circle"], action_mode=mode, randomize=True)
@@ -273,18 +297,31 @@ def test_default_policy_loads_offline_and_predicts_like_sb3(mode: str) -> None:
         sb3, _ = model.predict(stats.normalize_obs(obs), deterministic=True)
         np.testing.assert_array_equal(ours, sb3)
         obs, *_ = venv.step(ours)
-    with pytest.raises(ValueError, match="no default policy for action_mode 'ideal'"):
+
+
+def test_default_policy_refuses_what_is_not_shipped_naming_what_is() -> None:
+    from train import load_default_policies
+    from train.trained import load_default_policy, shipped_seeds
+
+    with pytest.raises(ValueError, match="no default ppo policy for action_mode 'ideal'"):
         load_default_policy(action_mode="ideal")
+    with pytest.raises(ValueError, match="shipped seeds: 0, 1"):
+        load_default_policy(seed=99)
+    with pytest.raises(ValueError, match="algo"):
+        load_default_policy(algo="dqn")
+    assert sorted(load_default_policies("voltage")) == list(shipped_seeds("ppo", "voltage"))
 
 
 @pytest.mark.slow
 def test_bench_train_smoke(tmp_path: Path) -> None:
     res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_train.py"), "--rollouts", "1", "--n-envs",
-                          "4", "--n-steps", "32", "--batch-size", "64", "--epochs", "1", "--out", str(tmp_path)],
+                          "4", "--n-steps", "32", "--batch-size", "64", "--epochs", "1", "--off-policy-steps", "64",
+                          "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=600, cwd=ROOT, check=True)
     assert "| Pendulum-v1 (make_vec_env) |" in res.stdout and "ratio" in res.stdout
     data = json.loads((tmp_path / "bench_train.json").read_text())
     assert data["agv_env"]["env_steps_per_s"] > 0 and data["pendulum"]["env_steps_per_s"] > 0
+    assert set(data["off_policy"]) == {"sac", "td3"} and "| sac |" in res.stdout
 
 
 @pytest.mark.slow

@@ -268,7 +268,7 @@ def test_agv_train_bench_and_play_accept_highway_ids(tmp_path: Path) -> None:
                  "--n-steps", "64", "--batch-size", "64", "--n-epochs", "1", "--horizon", "1", "--eval-episodes", "1",
                  "--eval-every", "128", "--checkpoint-every", "128", "--out", str(out), "--no-progress-bar"]) == 0
     (run,) = [p for p in out.iterdir() if p.is_dir()]
-    assert run.name.startswith("agv_env-Highway-v0__voltage__s0__")
+    assert run.name.startswith("agv_env-Highway-v0__voltage__ppo__s0__")
     assert json.loads((run / "latest.json").read_text())["num_timesteps"] == 256
     policy = load_policy(run)
     assert policy.model.observation_space.shape == (21,)  # it reads gap and closing speed

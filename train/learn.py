@@ -1,17 +1,24 @@
-"""PPO on the AGV envs (stable-baselines3), readable top to bottom.
+"""``agv train``: PPO, SAC or TD3 (stable-baselines3) on the AGV envs, readable top to bottom.
 
     agv train --scenario random_road circle --total-timesteps 2000000 --seed 0
     agv train --config run.json            # a JSON file of the fields below replaces the flags
+    agv train --config train/configs/sac_voltage.json --seed 1    # SAC (or --algo td3)
     agv train --resume runs/<run>          # continue an interrupted run from its last checkpoint
     agv train --scenario agv_env/Highway-v0 --n-envs 8 --batch-size 256   # a highway-env id
 
-Every run writes ``<out>/<scenario>__<mode>__s<seed>__<time>/``: ``args.json``, ``tb/``
+Every run writes ``<out>/<scenario>__<mode>__<algo>__s<seed>__<time>/``: ``args.json``, ``tb/``
 (TensorBoard), ``checkpoints/<timesteps>/`` (:mod:`train.checkpoints`: the model with its
-optimizer, the VecNormalize statistics, the training env mid-episode, the timestep count and the
-RNG states; ``latest.json`` names the newest complete one), ``model.zip`` and ``vecnormalize.pkl``
-at the end, ``training.json`` and ``curve.png``. Every file is written atomically, so a run killed
-at any moment (Ctrl-C or SIGKILL) resumes from its last checkpoint, loses at most one checkpoint
-interval, and ends exactly as the uninterrupted run would have (bit for bit on the CPU).
+optimizers, the VecNormalize statistics, the training env mid-episode, SAC's and TD3's replay
+buffer, the timestep count and the RNG states; ``latest.json`` names the newest complete one),
+``model.zip`` and ``vecnormalize.pkl`` at the end, ``training.json`` and ``curve.png``. Every
+file is written atomically, so a run killed at any moment (Ctrl-C or SIGKILL) resumes from its
+last checkpoint, loses at most one checkpoint interval, and ends exactly as the uninterrupted run
+would have (bit for bit on the CPU). A Ctrl-C of PPO also keeps the updates since the last
+checkpoint (it saves the start of the interrupted rollout); SAC and TD3 update after every few
+steps, so they go back to the last checkpoint instead.
+
+Observations are normalized (``VecNormalize``) for every algorithm; rewards are scaled for PPO
+only: an off-policy replay buffer would mix transitions scaled by different running statistics.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ import argparse
 import copy
 import dataclasses
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -32,6 +40,7 @@ from agv_env import ACTION_MODES, make_config, resolve_env
 from agv_env.files import write_json_atomic
 from agv_env.validation import choice, integer
 from train.checkpoints import (
+    REPLAY_BUFFER_FILE,
     latest_checkpoint,
     load_env_state,
     restore_rng_state,
@@ -55,6 +64,7 @@ def arg(default: Any, help: str) -> Any:
 class TrainArgs:
     """Everything a run is: one flag per field (``agv train --help``), or a JSON file of them."""
 
+    algo: str = arg("ppo", "the algorithm (stable-baselines3): ppo, sac or td3")
     scenario: list[str] = arg(
         ["random_road"],
         "scenario name(s); a list makes every reset draw one (never train on an evaluation scenario alone)")
@@ -74,14 +84,23 @@ class TrainArgs:
     lr_schedule: str = arg(
         "linear",
         "constant, or linear: decays to 0 at total_timesteps (keeps the late updates from undoing the policy)")
-    n_steps: int = arg(128, "steps per sub-env per rollout (a rollout is n_steps * n_envs transitions)")
-    batch_size: int = arg(2048, "minibatch size of the PPO update")
-    n_epochs: int = arg(10, "passes over each rollout")
+    n_steps: int = arg(128, "PPO: steps per sub-env per rollout (a rollout is n_steps * n_envs transitions)")
+    batch_size: int = arg(2048, "minibatch size of an update (PPO: of its rollout; SAC, TD3: of the replay buffer)")
+    n_epochs: int = arg(10, "PPO: passes over each rollout")
     gamma: float = arg(0.99, "discount factor")
-    gae_lambda: float = arg(0.95, "GAE lambda")
-    clip_range: float = arg(0.2, "PPO clipping parameter")
-    ent_coef: float = arg(0.0, "entropy bonus coefficient")
-    net_arch: list[int] = arg([64, 64], "hidden layers of the policy and value networks")
+    gae_lambda: float = arg(0.95, "PPO: GAE lambda")
+    clip_range: float = arg(0.2, "PPO: clipping parameter")
+    ent_coef: float = arg(0.0, "PPO: entropy bonus coefficient (SAC tunes its own temperature: 'auto')")
+    net_arch: list[int] = arg([64, 64], "hidden layers of the policy and value (or Q) networks")
+    log_std_init: float = arg(
+        0.0,
+        "PPO: initial log standard deviation of the Gaussian policy (0: std 1, the whole normalized action range)")
+    buffer_size: int = arg(300_000, "SAC, TD3: replay buffer size [transitions]")
+    learning_starts: int = arg(10_000, "SAC, TD3: env steps of random actions before the first update")
+    train_freq: int = arg(1, "SAC, TD3: vector-env steps between updates (each step is n_envs transitions)")
+    gradient_steps: int = arg(1, "SAC, TD3: gradient steps per update (-1: one per transition collected)")
+    tau: float = arg(0.005, "SAC, TD3: soft update coefficient of the target networks")
+    action_noise: float = arg(0.1, "TD3: std of the Gaussian exploration noise on the normalized action")
     checkpoint_every: int = arg(
         100_000,
         "checkpoint interval [env steps]; at most this much is lost on an interruption")
@@ -94,6 +113,8 @@ class TrainArgs:
 
 
 LR_SCHEDULES = ("constant", "linear")
+ALGOS = ("ppo", "sac", "td3")
+OFF_POLICY = ("sac", "td3")
 
 
 class LinearSchedule:
@@ -151,13 +172,21 @@ def args_from_namespace(ns: argparse.Namespace) -> TrainArgs:
 
 def validate(args: TrainArgs) -> None:
     """Every field, and the env they describe (a bad key or value raises ValueError naming it)."""
+    choice("algo", args.algo, ALGOS)
     choice("lr_schedule", args.lr_schedule, LR_SCHEDULES)
     choice("action_mode", args.action_mode, ACTION_MODES)
     resolve_env(run_scenario(args))
     for name in ("total_timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "checkpoint_every", "eval_every",
-                 "eval_episodes"):
+                 "eval_episodes", "buffer_size", "train_freq"):
         integer(name, getattr(args, name), 1)
-    if args.batch_size > args.n_steps * args.n_envs:
+    integer("learning_starts", args.learning_starts, 0)
+    if args.gradient_steps != -1:
+        integer("gradient_steps", args.gradient_steps, 1)
+    if not (0.0 < args.tau <= 1.0):
+        raise ValueError(f"tau must be in (0, 1], got {args.tau!r}")
+    if not (math.isfinite(args.action_noise) and args.action_noise >= 0.0):
+        raise ValueError(f"action_noise must be a finite std >= 0, got {args.action_noise!r}")
+    if args.algo == "ppo" and args.batch_size > args.n_steps * args.n_envs:
         raise ValueError(f"batch_size ({args.batch_size}) must be <= n_steps * n_envs ({args.n_steps * args.n_envs})")
     if not isinstance(args.env_options, dict):
         raise ValueError(f"env_options must be a JSON object of env keyword arguments, got {args.env_options!r}")
@@ -209,15 +238,17 @@ def run_vec_env(args: TrainArgs, n: int) -> Any:
 
 def run_name(args: TrainArgs) -> str:
     name = "+".join(s.replace("/", "-") for s in args.scenario)
-    return f"{name}__{args.action_mode}__s{args.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
+    return f"{name}__{args.action_mode}__{args.algo}__s{args.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
 
 
 def _callbacks(run_dir: Path, args: TrainArgs, eval_env: Any, clock: Any) -> list[Any]:
     from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
+    snapshots = args.algo not in OFF_POLICY  # an off-policy rollout is a few steps: no copy per rollout
+
     class Checkpoint(BaseCallback):  # type: ignore[misc]
-        """At the start of a rollout (the update just done): a snapshot in memory, which a
-        Ctrl-C saves, and a checkpoint on disk every interval."""
+        """At the start of a rollout (the update just done): for PPO a snapshot in memory, which
+        a Ctrl-C saves, and a checkpoint on disk every interval."""
 
         def __init__(self) -> None:
             super().__init__()
@@ -228,7 +259,8 @@ def _callbacks(run_dir: Path, args: TrainArgs, eval_env: Any, clock: Any) -> lis
             self.last = int(self.model.num_timesteps)
 
         def _on_rollout_start(self) -> None:
-            self.snapshot = take_snapshot(self.model)
+            if snapshots:
+                self.snapshot = take_snapshot(self.model)
             if self.model.num_timesteps - self.last >= args.checkpoint_every:
                 save_checkpoint(run_dir, self.model, clock())
                 self.last = int(self.model.num_timesteps)
@@ -265,12 +297,15 @@ def _callbacks(run_dir: Path, args: TrainArgs, eval_env: Any, clock: Any) -> lis
 
 
 # --- the run ----------------------------------------------------------------------------------
-def train(args: TrainArgs, resume: str | Path | None = None, command: str | None = None) -> Path:
+def train(args: TrainArgs, resume: str | Path | None = None, command: str | None = None,
+          name: str | None = None) -> Path:
     """Train (or resume) a run; returns its folder.
 
+    :param resume: a run folder to continue from its last checkpoint (its ``args.json`` is the run)
     :param command: the command line that started it, recorded in ``training.json``
+    :param name: the run folder's name under ``args.out`` (default :func:`run_name`: scenarios,
+        mode, algorithm, seed and start time)
     """
-    from stable_baselines3 import PPO
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
@@ -283,7 +318,7 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
         ckpt = latest_checkpoint(run_dir)
     else:
         validate(args)
-        run_dir = Path(args.out) / run_name(args)
+        run_dir = Path(args.out) / (name or run_name(args))
         run_dir.mkdir(parents=True, exist_ok=False)
         write_json_atomic(run_dir / "args.json", dataclasses.asdict(args))
         ckpt = None
@@ -298,21 +333,22 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
     eval_raw.seed(EVAL_SEED)
     # ------------------------------------------------------------------------------------------
 
+    algorithm = algorithm_class(args.algo)
     wall0 = 0.0
     if ckpt is None:
-        env = VecNormalize(venv, gamma=args.gamma)
-        lr = LinearSchedule(args.learning_rate) if args.lr_schedule == "linear" else args.learning_rate
-        model = PPO("MlpPolicy", env, learning_rate=lr, n_steps=args.n_steps,
-                    batch_size=args.batch_size, n_epochs=args.n_epochs, gamma=args.gamma, gae_lambda=args.gae_lambda,
-                    clip_range=args.clip_range, ent_coef=args.ent_coef, seed=args.seed, device="cpu",
-                    policy_kwargs={"net_arch": list(args.net_arch)}, tensorboard_log=str(run_dir / "tb"), verbose=0)
+        env = VecNormalize(venv, gamma=args.gamma, norm_reward=args.algo not in OFF_POLICY)
+        model = algorithm("MlpPolicy", env, **algorithm_kwargs(args, env.action_space), seed=args.seed, device="cpu",
+                          tensorboard_log=str(run_dir / "tb"), verbose=0)
     else:
         env = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
         if saved:  # continue the saved episodes from the saved observation: no reset
             for key, value in saved[1].items():
                 setattr(env, key, value)
-        model = PPO.load(ckpt / "model.zip", env=env, device="cpu", tensorboard_log=str(run_dir / "tb"),
-                         force_reset=saved is None)
+        # the schedule from the run's own fields, not unpickled (its module path may have moved)
+        model = algorithm.load(ckpt / "model.zip", env=env, device="cpu", tensorboard_log=str(run_dir / "tb"),
+                               force_reset=saved is None, custom_objects={"learning_rate": learning_rate(args)})
+        if args.algo in OFF_POLICY:
+            model.load_replay_buffer(ckpt / REPLAY_BUFFER_FILE)
         state = json.loads((ckpt / "state.json").read_text())
         restore_rng_state(state["rng"], env, envs=saved is None)
         wall0 = float(state.get("wall_s", 0.0))
@@ -327,19 +363,50 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
         callbacks = _callbacks(run_dir, args, eval_env, clock)
         try:
             model.learn(remaining, callback=callbacks,
-                        reset_num_timesteps=ckpt is None, tb_log_name="ppo", progress_bar=args.progress_bar)
+                        reset_num_timesteps=ckpt is None, tb_log_name=args.algo, progress_bar=args.progress_bar)
         except KeyboardInterrupt:  # Ctrl-C: keep what was learned since the last checkpoint too
             # the rollout (or update) in progress is dropped: the run goes back to its start, where
             # the snapshot was taken, so the resumed run repeats it exactly
             if callbacks[0].snapshot is not None:
                 restore_snapshot(model, callbacks[0].snapshot)
-            save_checkpoint(run_dir, model, clock())
+                save_checkpoint(run_dir, model, clock())
             raise
     save_checkpoint(run_dir, model, clock())
     save_model(run_dir, model)
     write_json_atomic(run_dir / "training.json", training_record(args, model, clock(), ckpt is not None, command))
     plot_curve(run_dir)
     return run_dir
+
+
+def learning_rate(args: TrainArgs) -> Any:
+    """The run's learning rate: a :class:`LinearSchedule` or a constant."""
+    return LinearSchedule(args.learning_rate) if args.lr_schedule == "linear" else args.learning_rate
+
+
+def algorithm_class(algo: str) -> Any:
+    """stable-baselines3's class of ``algo`` (ppo, sac, td3)."""
+    import stable_baselines3
+
+    return getattr(stable_baselines3, choice("algo", algo, ALGOS).upper())
+
+
+def algorithm_kwargs(args: TrainArgs, action_space: Any) -> dict[str, Any]:
+    """The constructor arguments of ``args.algo`` from the run's fields (each algorithm's own)."""
+    common = {"learning_rate": learning_rate(args), "batch_size": args.batch_size, "gamma": args.gamma,
+              "policy_kwargs": {"net_arch": list(args.net_arch)}}
+    if args.algo == "ppo":
+        common["policy_kwargs"]["log_std_init"] = args.log_std_init
+        return {**common, "n_steps": args.n_steps, "n_epochs": args.n_epochs, "gae_lambda": args.gae_lambda,
+                "clip_range": args.clip_range, "ent_coef": args.ent_coef}
+    off = {**common, "buffer_size": args.buffer_size, "learning_starts": args.learning_starts,
+           "train_freq": args.train_freq, "gradient_steps": args.gradient_steps, "tau": args.tau}
+    if args.algo == "sac":
+        return {**off, "ent_coef": "auto"}
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    n = int(np.prod(action_space.shape))
+    noise = NormalActionNoise(np.zeros(n), args.action_noise * np.ones(n)) if args.action_noise > 0 else None
+    return {**off, "action_noise": noise}
 
 
 def training_record(args: TrainArgs, model: Any, wall_s: float, resumed: bool, command: str | None) -> dict[str, Any]:

@@ -1,0 +1,132 @@
+"""`agv train --algo sac|td3`: the same guarantees as PPO's (tests/cli/test_train.py): a short
+run retrains to the same weights, and a SIGKILLed run resumes with its replay buffer and ends bit
+for bit where the uninterrupted one does."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.cli.test_train import _assert_same, _run_dir
+
+ROOT = Path(__file__).resolve().parents[2]
+ALGOS = ("sac", "td3")
+CONFIG = {"total_timesteps": 3200, "n_envs": 4, "batch_size": 64, "horizon": 2.0, "learning_starts": 200,
+          "buffer_size": 5000, "net_arch": [32, 32], "checkpoint_every": 400, "eval_every": 1600, "eval_episodes": 2,
+          "progress_bar": False}
+
+
+def _config(tmp: Path, algo: str) -> Path:
+    cfg = tmp / f"{algo}.json"
+    cfg.write_text(json.dumps({**CONFIG, "algo": algo, "out": str(tmp / "runs")}))
+    return cfg
+
+
+def _train(tmp: Path, algo: str) -> Path:
+    subprocess.run([sys.executable, "-m", "train.cli", "train", "--config", str(_config(tmp, algo))], cwd=ROOT,
+                   check=True, capture_output=True, timeout=600)
+    return _run_dir(tmp / "runs")
+
+
+def _final_state(run: Path, algo: str) -> dict[str, object]:
+    """Weights (actor, critics, targets), every optimizer, SAC's temperature, the replay buffer,
+    the update count, VecNormalize's statistics and the RNG states of the last checkpoint."""
+    import pickle
+
+    from train.learn import algorithm_class
+
+    model = algorithm_class(algo).load(run / "model.zip", device="cpu")
+    latest = run / "checkpoints" / json.loads((run / "latest.json").read_text())["checkpoint"]
+    model.load_replay_buffer(latest / "replay_buffer.pkl")
+    buf = model.replay_buffer
+    with open(run / "vecnormalize.pkl", "rb") as fh:
+        norm = pickle.load(fh)
+    state: dict[str, object] = {
+        "policy": model.policy.state_dict(), "actor_opt": model.actor.optimizer.state_dict(),
+        "critic_opt": model.critic.optimizer.state_dict(), "num_timesteps": model.num_timesteps,
+        "n_updates": model._n_updates, "last_obs": model._last_obs,
+        "buffer": {"pos": buf.pos, "full": buf.full, "obs": buf.observations, "actions": buf.actions,
+                   "rewards": buf.rewards, "dones": buf.dones},
+        "obs_rms": (norm.obs_rms.mean, norm.obs_rms.var, norm.obs_rms.count),
+        "rng": json.loads((latest / "state.json").read_text())["rng"]}
+    if algo == "sac":
+        state["log_ent_coef"] = model.log_ent_coef.detach().clone()
+        state["ent_opt"] = model.ent_coef_optimizer.state_dict()
+    return state
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, object]]:
+    out = {}
+    for algo in ALGOS:
+        tmp = tmp_path_factory.mktemp(f"uninterrupted-{algo}")
+        out[algo] = _final_state(_train(tmp, algo), algo)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ALGOS)
+def test_same_seed_and_config_retrain_to_the_same_weights(tmp_path: Path, algo: str,
+                                                          uninterrupted: dict[str, dict[str, object]]) -> None:
+    run = _train(tmp_path, algo)
+    record = json.loads((run / "training.json").read_text())
+    assert record["args"]["algo"] == algo and record["num_timesteps"] == 3200
+    assert {"torch", "stable_baselines3", "numpy", "agv_env"} <= set(record["machine"])
+    assert (run / "eval" / "evaluations.npz").exists() and any((run / "tb").rglob("events.out.tfevents.*"))
+    _assert_same(_final_state(run, algo), uninterrupted[algo])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ALGOS)
+def test_sigkilled_run_resumes_with_its_replay_buffer_bit_for_bit(tmp_path: Path, algo: str,
+                                                                  uninterrupted: dict[str, dict[str, object]]) -> None:
+    cmd = [sys.executable, "-m", "train.cli", "train", "--config", str(_config(tmp_path, algo))]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    latest, deadline = None, time.time() + 180
+    while time.time() < deadline and latest is None:
+        runs = list((tmp_path / "runs").glob("*")) if (tmp_path / "runs").exists() else []
+        if runs and (runs[0] / "latest.json").exists():
+            steps = int(json.loads((runs[0] / "latest.json").read_text())["num_timesteps"])
+            latest = steps if steps >= 800 else None  # past learning_starts: updates to lose
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert latest is not None and latest < 3200, "the run ended before it could be killed"
+    run = _run_dir(tmp_path / "runs")
+    assert not (run / "model.zip").exists()
+    res = subprocess.run([sys.executable, "-m", "train.cli", "train", "--resume", str(run)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert json.loads((run / "training.json").read_text())["resumed"]
+    _assert_same(_final_state(run, algo), uninterrupted[algo])
+    assert np.load(run / "eval" / "evaluations.npz")["timesteps"].tolist() == [1600, 3200]
+
+
+def test_off_policy_fields_are_checked() -> None:
+    from train.cli import main
+
+    assert main(["train", "--algo", "dqn"]) == 2
+    assert main(["train", "--algo", "sac", "--tau", "0"]) == 2
+    assert main(["train", "--algo", "td3", "--action-noise", "-1"]) == 2
+    assert main(["train", "--algo", "sac", "--gradient-steps", "0"]) == 2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ALGOS)
+def test_rl_zoo_trains_sac_and_td3_on_the_ids_with_the_shipped_hyperparams(tmp_path: Path, algo: str) -> None:
+    conf = ROOT / "train" / "hyperparams" / f"{algo}.yml"
+    res = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", "agv_env/RandomRoad-v0",
+                          "--gym-packages", "agv_env", "-conf", str(conf), "-n", "600", "--seed", "0",
+                          "--eval-freq", "-1", "-params", "learning_starts:200", "--log-folder", str(tmp_path)],
+                         capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    (run,) = (tmp_path / algo).iterdir()
+    assert (run / "agv_env-RandomRoad-v0.zip").exists()
