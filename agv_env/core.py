@@ -49,6 +49,10 @@ def observation_bounds(cfg: EnvConfig, corridor: float) -> tuple[np.ndarray, np.
     return -high, high
 
 
+#: why the core ends an episode (``info["termination"]``; ``""`` while it goes on)
+TERMINATION_REASONS: tuple[str, ...] = ("corridor", "loss_of_control", "non_finite")
+
+
 class TrackingCore:
     """State, parameters, references and buffers of ``num_envs`` vehicles.
 

@@ -29,11 +29,12 @@ import gymnasium as gym
 import numpy as np
 
 import agv_env
+from agv_env.core import TERMINATION_REASONS
 from agv_env.files import write_json_atomic
 
 HORIZON = 60.0  # episode length of every case [s]
 MODES = ("voltage", "setpoint", "ideal")
-REASONS = ("corridor", "non_finite", "collision")
+REASONS = (*TERMINATION_REASONS, "collision")  # collision: the highway-env ids
 
 
 def _uniform(rng: np.random.Generator, n: int, k: int) -> np.ndarray:

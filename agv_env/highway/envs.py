@@ -23,7 +23,7 @@ from highway_env.envs.racetrack_env import ConnectedLaneRacetrackEnv
 
 from agv_env import layout as L
 from agv_env.config import make_config
-from agv_env.core import TrackingCore, info_dict
+from agv_env.core import TERMINATION_REASONS, TrackingCore, info_dict
 from agv_env.highway.lanes import centreline, speed_profile
 from agv_env.highway.vehicle import AGVSpaces, AGVVehicle
 from agv_env.validation import choice, integer, positive
@@ -32,7 +32,7 @@ from agv_env.validation import choice, integer, positive
 TRAFFIC_FIELDS: tuple[str, ...] = ("gap", "closing_speed")
 GAP_RANGE = 200.0  # gap reported when no vehicle is ahead in the ego's lane within it [m]
 # info["termination"]: why an episode ended
-TERMINATIONS = ("", "collision", "corridor", "loss_of_control", "non_finite")
+TERMINATIONS = ("", "collision", *TERMINATION_REASONS)
 SPEED_PROFILES = ("constant", "curvature")
 # the highway-env config keys these envs set themselves (not through highway_config)
 _OWNED_KEYS = ("action", "observation", "simulation_frequency", "policy_frequency", "lanes_count",

@@ -285,7 +285,11 @@ def test_agv_train_bench_and_play_accept_highway_ids(tmp_path: Path) -> None:
                  "--params", "thesis", "randomized", "--seeds", "2", "--horizon", "2", "--no-heatmap", "--no-plots",
                  "--out", str(bench_out), "--no-progress"]) == 0
     rows = list(csv.DictReader((bench_out / "results.csv").open()))
-    assert len(rows) == 8 and {r["scenario"] for r in rows} == {"agv_env/Racetrack-v0"}
+    from train.trained import shipped_seeds
+
+    # stsmc-default's 4 episodes, then the same 4 for every shipped PPO training seed
+    assert len(rows) == 4 * (1 + len(shipped_seeds("ppo", "voltage")))
+    assert {r["scenario"] for r in rows} == {"agv_env/Racetrack-v0"}
     assert all(r["success"] == "True" for r in rows)
 
     video = tmp_path / "highway.gif"
