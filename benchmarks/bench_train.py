@@ -11,7 +11,7 @@ VecNormalize. Target: ours >= 1.2x Pendulum's env-steps/s (the env is never the 
     python benchmarks/bench_train.py --rollouts 1 --n-envs 8 --n-steps 32 --batch-size 128 --epochs 1  # smoke
 
 SAC and TD3 run the settings of ``train/configs/{sac,td3}_voltage.json`` (8 sub-envs, MlpPolicy
-256x256, batch 256, 2 gradient steps per vector step) for ``--off-policy-steps`` env steps after
+256x256, batch 256, 1 gradient step per vector step of 8 transitions) for ``--off-policy-steps`` env steps after
 their ``learning_starts`` (1,000 here) on both envs, so the ratio says what the env costs beside
 the updates, which dominate.
 """
@@ -90,7 +90,7 @@ def measure(make_env: Any, args: argparse.Namespace) -> dict[str, float]:
             "policy_and_buffer_s": marks["collect"] - timer.seconds}
 
 
-OFF_POLICY = {"n_envs": 8, "batch_size": 256, "gradient_steps": 2, "learning_starts": 1000, "net_arch": [256, 256]}
+OFF_POLICY = {"n_envs": 8, "batch_size": 256, "gradient_steps": 1, "learning_starts": 1000, "net_arch": [256, 256]}
 
 
 def measure_off_policy(algo: str, make_env: Any, steps: int) -> dict[str, float]:

@@ -3,7 +3,7 @@
 #     --env agv_env/RandomRoad-v0 --gym-packages agv_env -conf train/hyperparams/td3.yml
 agv_env/RandomRoad-v0: &agv-defaults
   n_envs: 8
-  n_timesteps: !!float 1.5e6
+  n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': False}"
   learning_rate: !!float 3e-4
@@ -11,7 +11,7 @@ agv_env/RandomRoad-v0: &agv-defaults
   learning_starts: 10000
   batch_size: 256
   train_freq: 1
-  gradient_steps: 2
+  gradient_steps: 1
   tau: 0.005
   gamma: 0.99
   noise_type: 'normal'
