@@ -12,6 +12,7 @@ import numpy as np
 
 from agv_env.evaluation import STEP_KEYS, heading_step
 from train.registry import REFERENCE
+from train.trained import run_args
 
 __all__ = ["plot_aggregate", "plot_curve", "plot_heatmap", "plot_step_response", "plot_time_series", "pyplot",
            "save"]
@@ -195,12 +196,7 @@ def plot_curve(run_dir: Path) -> Path | None:
     ax1.plot(steps, ret.mean(axis=1), color="C0")
     ax1.fill_between(steps, ret.min(axis=1), ret.max(axis=1), color="C0", alpha=0.2)
     ax1.set_ylabel("evaluation return")
-    algo = "PPO"
-    args_file = run_dir / "args.json"
-    if args_file.is_file():
-        import json
-
-        algo = str(json.loads(args_file.read_text()).get("algo", "ppo")).upper()
+    algo = str(run_args(run_dir).get("algo", "ppo")).upper()
     ax1.set_title(f"{algo} on held-aside episodes ({ret.shape[1]} per point: mean, min-max)", fontsize=9)
     ax2.plot(steps, length.mean(axis=1), color="C1")
     ax2.set_ylabel("episode length [steps]")

@@ -23,7 +23,6 @@ True
 from __future__ import annotations
 
 import importlib
-import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -201,11 +200,10 @@ def learned_policies(name: str, mode: str, ppo: str | None = None) -> list[tuple
 
 def learned_seeds(name: str, mode: str, ppo: str | None = None) -> tuple[int, ...]:
     """The training seeds :func:`learned_policies` loads, without loading them."""
-    from train.trained import shipped_seeds
+    from train.trained import run_args, shipped_seeds
 
     if name == "ppo" and ppo:
-        args_file = Path(ppo) / "args.json"
-        return (int(json.loads(args_file.read_text()).get("seed", 0)) if args_file.is_file() else 0,)
+        return (int(run_args(ppo).get("seed", 0)),)
     return shipped_seeds(name, mode)
 
 

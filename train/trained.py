@@ -15,10 +15,11 @@ from typing import Any
 import numpy as np
 
 from agv_env.files import atomic_path
+from agv_env.validation import choice
 
 __all__ = ["ALGORITHMS", "POLICIES_DIR", "SHIPPED_ALGOS", "SHIPPED_FILES", "TrainedPolicy", "default_policy_modes",
            "export_policy", "load_default_policies", "load_default_policy", "load_policy", "policy_dir",
-           "saved_algorithm", "shipped_seeds", "training_scenarios"]
+           "run_args", "saved_algorithm", "shipped_seeds", "training_scenarios"]
 
 
 class TrainedPolicy:
@@ -63,6 +64,12 @@ class TrainedPolicy:
 
 #: stable-baselines3's algorithms by the package of their policy class, as a saved model records it
 ALGORITHMS = ("ppo", "sac", "td3", "a2c", "ddpg", "dqn")
+
+
+def run_args(folder: str | Path) -> dict[str, Any]:
+    """A run folder's ``args.json`` (the ``agv train`` fields it ran with), {} if it has none."""
+    path = Path(folder) / "args.json"
+    return dict(json.loads(path.read_text())) if path.is_file() else {}
 
 
 def saved_algorithm(model_path: Path) -> str:
@@ -119,9 +126,7 @@ def load_policy(path: str | Path, normalized: bool = True, model_file: str = "mo
         with open(stats_path, "rb") as fh:
             stats = pickle.load(fh)  # VecNormalize pickles itself without its venv
     mode = default_mode
-    args_file = folder / "args.json"
-    if args_file.is_file():
-        mode = json.loads(args_file.read_text()).get("action_mode", mode)
+    mode = run_args(folder).get("action_mode", mode)
     return TrainedPolicy(model, stats, mode)
 
 
@@ -156,8 +161,6 @@ def default_policy_modes(algo: str = "ppo") -> tuple[str, ...]:
 
 
 def _check_shipped(algo: str, action_mode: str) -> tuple[int, ...]:
-    from agv_env.validation import choice
-
     choice("algo", algo, SHIPPED_ALGOS)
     seeds = shipped_seeds(algo, action_mode)
     if not seeds:
@@ -191,10 +194,7 @@ def load_default_policies(action_mode: str = "voltage", algo: str = "ppo") -> di
 
 def training_scenarios(policy_folder: str | Path) -> tuple[str, ...]:
     """The scenarios a run trained on (its ``args.json``), () if it does not say."""
-    args_file = Path(policy_folder) / "args.json"
-    if not args_file.is_file():
-        return ()
-    return tuple(json.loads(args_file.read_text()).get("scenario", ()))
+    return tuple(run_args(policy_folder).get("scenario", ()))
 
 
 def export_policy(run_dir: str | Path, dest: str | Path) -> Path:
