@@ -8,7 +8,15 @@ the vector envs) by the JIT, and the serial entry points once more ahead of time
 single env with that module never does). With ``NUMBA_DISABLE_JIT=1`` the same source runs in
 the interpreter; the tests use that as the plain reference implementation of the fast path.
 
-No ``fastmath``: speed must not change results.
+No ``fastmath``: speed must not change results. The layout of the work (docs/performance.md#kernel):
+vehicles go in blocks of BLOCK; per physics step each vehicle's motors run scalar (their current
+limit is branches), then the body of the whole block runs as one loop that the compiler vectorizes
+(AVX) from a structure-of-arrays scratch, with the arctangent, sine and cosine of
+:mod:`agv_env.vecmath` (plain arithmetic, no library call); the motors' constants are computed
+once per vehicle (:func:`agv_env.dynamics.motor_constants`); per-vehicle code indexes the 2-D
+arrays instead of taking row views (a view costs two atomic reference counts). ``error_model=
+"numpy"`` (a float division by zero gives inf instead of raising) lets the vectorizer through;
+no division here divides by zero on a finite state.
 """
 
 from __future__ import annotations
@@ -21,13 +29,16 @@ from numba import njit, prange
 
 from agv_env import layout as L
 from agv_env import roads as R
+from agv_env import vecmath as VM
 from agv_env.actuators import action_to_inputs, motor_step, resistance_force, steady_drive, zoh_stays_inside
 from agv_env.dynamics import TAU_KIN, V_KIN_HIGH, V_KIN_LOW
 from agv_env.layout import (
+    BLOCK,
     C_DTCTRL,
     C_DTSIM,
     C_HI,
     C_HSTEPS,
+    C_LANES,
     C_LO,
     C_MAX_HEADING,
     C_MODE,
@@ -61,8 +72,8 @@ from agv_env.layout import (
     P_DI,
     P_DJ,
     P_DKB,
-    P_DL,
     P_DMAX,
+    P_DMC,
     P_DN,
     P_DR,
     P_DREAL,
@@ -82,7 +93,7 @@ from agv_env.layout import (
     P_SI,
     P_SJ,
     P_SKB,
-    P_SL,
+    P_SMC,
     P_SN,
     P_SR,
     P_SREAL,
@@ -132,53 +143,63 @@ from agv_env.params import GRAVITY
 TWO_PI = 2.0 * math.pi
 INV_TWO_PI = 1.0 / TWO_PI
 
-_jit = njit(cache=True, nogil=True)
+_jit = njit(cache=True, nogil=True, error_model="numpy")
+_inline = njit(inline="always", cache=True, nogil=True, error_model="numpy")
+
+# the scratch of a block of at most BLOCK vehicles (agv_env.layout): BODY_ROWS rows of BLOCK lanes
+# rows of a block's scratch: the body states, the actuator outputs at both ends of a physics
+# step, and the body's constants
+B_X, B_Y, B_PSI, B_VY, B_R = 0, 1, 2, 3, 4
+B_D0, B_D1, B_V0, B_V1 = 5, 6, 7, 8
+B_LF, B_LR, B_CF2, B_NCR2, B_FZF, B_FZR, B_INV_M, B_INV_IZ, B_INV_L = 9, 10, 11, 12, 13, 14, 15, 16, 17
+BODY_ROWS = 18
+# rows of the second scratch array beyond the new body states (B_X .. B_R): a stage's (psi', vy', r')
+# and the running sum of the stages' derivatives
+K_PSI, K_VY, K_R = 5, 6, 7
+K_SUM = 8  # 5 rows
 
 
 # ---------------------------------------------------------------------------------------------
 # Vehicle body: dynamic bicycle with a kinematic blend at low speed (docs/physics.md#body, #low-speed)
 # ---------------------------------------------------------------------------------------------
-@_jit
-def body_derivatives(p, tyre, psi, vy, r, delta, vx):  # type: ignore[no-untyped-def]
-    """Time derivatives (X', Y', psi', vy', r') of the body-frame bicycle for one vehicle."""
-    lf, lr = p[P_LF], p[P_LR]
-    cpsi, spsi = math.cos(psi), math.sin(psi)
-    if vx >= V_KIN_HIGH:  # purely dynamic: the usual case, kept free of the blend
+@_inline
+def _derivatives(tyre, blend, lf, lr, cf2, ncr2, fzf, fzr, inv_m, inv_iz, inv_l, psi, vy, r, delta, vx):  # type: ignore[no-untyped-def]
+    """Time derivatives (X', Y', psi', vy', r') of the body-frame bicycle for one vehicle.
+
+    ``cf2`` = 2 Cf, ``ncr2`` = -2 Cr (two tyres per axle), ``fzf``/``fzr`` the axle loads times mu
+    (saturated tyres), ``inv_*`` reciprocals. ``blend=False`` promises vx >= V_KIN_HIGH (purely
+    dynamic): the compiler then drops the low-speed branches and the loop over a block vectorizes.
+    """
+    spsi, cpsi = VM.sincos(psi)
+    if not blend or vx >= V_KIN_HIGH:  # purely dynamic: the usual case, kept free of the blend
         w = 1.0
     else:
-        w = max((vx - V_KIN_LOW) / (V_KIN_HIGH - V_KIN_LOW), 0.0)
-    if w < 1.0:  # kinematic bicycle (eq. 3.4 with cos(beta) = Rbar/R, Rbar = L/tan(delta))
-        tan_d = math.tan(delta)
-        vy_k = vx * lr * tan_d * p[P_INV_L]
-        r_k = vx * tan_d * p[P_INV_L]
-    else:
-        vy_k = vy
-        r_k = r
-    if w > 0.0:
-        vxe = max(vx, V_KIN_LOW)
-        inv = 1.0 / vxe
-        if tyre == TYRE_LINEAR:  # thesis eqs. 3.21-3.22
-            slip_f = (vy + lf * r) * inv
-            slip_r = (vy - lr * r) * inv
-        else:  # eqs. 3.19-3.20 (vxe > 0, so atan of the ratio is atan2)
-            slip_f = math.atan((vy + lf * r) * inv)
-            slip_r = math.atan((vy - lr * r) * inv)
-        fyf = 2.0 * p[P_CF] * (delta - slip_f)  # eq. 3.15, two tyres per axle
-        fyr = -2.0 * p[P_CR] * slip_r  # eq. 3.16
-        if tyre == TYRE_SATURATED:
-            fz = p[P_MU] * p[P_M] * GRAVITY * p[P_INV_L]
-            fzf = fz * lr
-            fzr = fz * lf
-            fyf = min(max(fyf, -fzf), fzf)
-            fyr = min(max(fyr, -fzr), fzr)
-        dvy_d = (fyf + fyr) * p[P_INV_M] - vx * r  # eq. 3.13
-        dr_d = (lf * fyf - lr * fyr) * p[P_INV_IZ]  # eq. 3.14
-    else:
+        w = VM.fmax((vx - V_KIN_LOW) / (V_KIN_HIGH - V_KIN_LOW), 0.0)
+    vxe = VM.fmax(vx, V_KIN_LOW)
+    inv = 1.0 / vxe
+    if tyre == TYRE_LINEAR:  # thesis eqs. 3.21-3.22
+        slip_f = (vy + lf * r) * inv
+        slip_r = (vy - lr * r) * inv
+    else:  # eqs. 3.19-3.20 (vxe > 0, so atan of the ratio is atan2)
+        slip_f = VM.atan((vy + lf * r) * inv)
+        slip_r = VM.atan((vy - lr * r) * inv)
+    fyf = cf2 * (delta - slip_f)  # eq. 3.15
+    fyr = ncr2 * slip_r  # eq. 3.16
+    if tyre == TYRE_SATURATED:
+        fyf = VM.clip(fyf, -fzf, fzf)
+        fyr = VM.clip(fyr, -fzr, fzr)
+    dvy_d = (fyf + fyr) * inv_m - vx * r  # eq. 3.13
+    dr_d = (lf * fyf - lr * fyr) * inv_iz  # eq. 3.14
+    if not blend or w == 1.0:
+        return vx * cpsi - vy * spsi, vx * spsi + vy * cpsi, r, dvy_d, dr_d
+    if w == 0.0:  # purely kinematic: no tyre forces
         dvy_d = 0.0
         dr_d = 0.0
-    if w == 1.0:
-        return vx * cpsi - vy * spsi, vx * spsi + vy * cpsi, r, dvy_d, dr_d
-    # pose kinematics, blending the body velocity of the two models
+    # kinematic bicycle (eq. 3.4 with cos(beta) = Rbar/R, Rbar = L/tan(delta)), and the pose
+    # kinematics blending the body velocity of the two models
+    tan_d = math.tan(delta)
+    vy_k = vx * lr * tan_d * inv_l
+    r_k = vx * tan_d * inv_l
     vy_b = w * vy + (1.0 - w) * vy_k
     r_b = w * r + (1.0 - w) * r_k
     dvy = w * dvy_d + (1.0 - w) * (vy_k - vy) / TAU_KIN
@@ -186,28 +207,95 @@ def body_derivatives(p, tyre, psi, vy, r, delta, vx):  # type: ignore[no-untyped
     return vx * cpsi - vy_b * spsi, vx * spsi + vy_b * cpsi, r_b, dvy, dr
 
 
-@_jit
-def body_rk4(p, tyre, dt, s, delta0, delta1, vx0, vx1):  # type: ignore[no-untyped-def]
-    """One classical RK4 step of the body states in row ``s``.
+@_inline
+def _put_body_constants(P, i, src, j):  # type: ignore[no-untyped-def]
+    """Vehicle i's constants of :func:`_derivatives` into lane j of a block's scratch (the
+    products the per-call form computed on every call, in the same order: the same bits)."""
+    fz = P[i, P_MU] * P[i, P_M] * GRAVITY * P[i, P_INV_L]
+    src[B_LF * BLOCK + j] = P[i, P_LF]
+    src[B_LR * BLOCK + j] = P[i, P_LR]
+    src[B_CF2 * BLOCK + j] = 2.0 * P[i, P_CF]
+    src[B_NCR2 * BLOCK + j] = -2.0 * P[i, P_CR]
+    src[B_FZF * BLOCK + j] = fz * P[i, P_LR]
+    src[B_FZR * BLOCK + j] = fz * P[i, P_LF]
+    src[B_INV_M * BLOCK + j] = P[i, P_INV_M]
+    src[B_INV_IZ * BLOCK + j] = P[i, P_INV_IZ]
+    src[B_INV_L * BLOCK + j] = P[i, P_INV_L]
 
-    The actuator outputs delta and vx move linearly from (delta0, vx0) to (delta1, vx1) over the
-    step (the motors were advanced exactly first), which keeps the coupling second-order
-    accurate instead of the first order of holding them.
+
+@_jit
+def body_derivatives(p, tyre, psi, vy, r, delta, vx):  # type: ignore[no-untyped-def]
+    """:func:`_derivatives` of the vehicle whose parameter row (agv_env.layout ``P_*``) is ``p``,
+    at any speed."""
+    c = np.zeros(BODY_ROWS * BLOCK)
+    _put_body_constants(p.reshape(1, -1), 0, c, 0)
+    return _derivatives(tyre, True, c[B_LF * BLOCK], c[B_LR * BLOCK], c[B_CF2 * BLOCK], c[B_NCR2 * BLOCK],
+                        c[B_FZF * BLOCK], c[B_FZR * BLOCK], c[B_INV_M * BLOCK], c[B_INV_IZ * BLOCK],
+                        c[B_INV_L * BLOCK], psi, vy, r, delta, vx)
+
+
+@_inline
+def _rk4_lanes(tyre, blend, src, dst, lo, hi, dt):  # type: ignore[no-untyped-def]
+    """One classical RK4 step of the body states of lanes lo .. hi - 1 of a block: from its
+    scratch ``src`` (rows ``B_*`` of BLOCK lanes each) into rows B_X .. B_R of ``dst`` (its rows
+    K_* hold a stage's derivatives and their weighted sum).
+
+    The actuator outputs delta and vx move linearly from (D0, V0) to (D1, V1) over the step (the
+    motors were advanced exactly first), which keeps the coupling second-order accurate instead
+    of the first order of holding them. The stages are the outer loop and the lanes the inner
+    one: that loop is what the compiler vectorizes, and :func:`_derivatives` is compiled once.
     """
-    x, y, psi, vy, r = s[S_X], s[S_Y], s[S_PSI], s[S_VY], s[S_R]
-    dm = 0.5 * (delta0 + delta1)
-    vm = 0.5 * (vx0 + vx1)
-    k1 = body_derivatives(p, tyre, psi, vy, r, delta0, vx0)
     h = 0.5 * dt
-    k2 = body_derivatives(p, tyre, psi + h * k1[2], vy + h * k1[3], r + h * k1[4], dm, vm)
-    k3 = body_derivatives(p, tyre, psi + h * k2[2], vy + h * k2[3], r + h * k2[4], dm, vm)
-    k4 = body_derivatives(p, tyre, psi + dt * k3[2], vy + dt * k3[3], r + dt * k3[4], delta1, vx1)
+    for st in range(4):
+        # the stage's step from the start along the previous slope, and its weight in the sum; the
+        # stage picks its inputs by selects, not branches, so the lane loop stays straight-line
+        a = dt if st == 3 else h
+        wgt = 2.0 if st == 1 or st == 2 else 1.0
+        first = st == 0
+        for j in range(lo, hi):
+            delta0, delta1 = src[B_D0 * BLOCK + j], src[B_D1 * BLOCK + j]
+            vx0, vx1 = src[B_V0 * BLOCK + j], src[B_V1 * BLOCK + j]
+            dm, vm = 0.5 * (delta0 + delta1), 0.5 * (vx0 + vx1)
+            delta = delta0 if first else (delta1 if st == 3 else dm)
+            vx = vx0 if first else (vx1 if st == 3 else vm)
+            psi, vy, r = src[B_PSI * BLOCK + j], src[B_VY * BLOCK + j], src[B_R * BLOCK + j]
+            psi = psi if first else psi + a * dst[K_PSI * BLOCK + j]
+            vy = vy if first else vy + a * dst[K_VY * BLOCK + j]
+            r = r if first else r + a * dst[K_R * BLOCK + j]
+            k0, k1, k2, k3, k4 = _derivatives(
+                tyre, blend, src[B_LF * BLOCK + j], src[B_LR * BLOCK + j], src[B_CF2 * BLOCK + j],
+                src[B_NCR2 * BLOCK + j], src[B_FZF * BLOCK + j], src[B_FZR * BLOCK + j], src[B_INV_M * BLOCK + j],
+                src[B_INV_IZ * BLOCK + j], src[B_INV_L * BLOCK + j], psi, vy, r, delta, vx)
+            dst[K_PSI * BLOCK + j], dst[K_VY * BLOCK + j], dst[K_R * BLOCK + j] = k2, k3, k4
+            # k1 + 2 k2 + 2 k3 + k4, left to right
+            dst[K_SUM * BLOCK + j] = k0 if first else dst[K_SUM * BLOCK + j] + wgt * k0
+            dst[(K_SUM + 1) * BLOCK + j] = k1 if first else dst[(K_SUM + 1) * BLOCK + j] + wgt * k1
+            dst[(K_SUM + 2) * BLOCK + j] = k2 if first else dst[(K_SUM + 2) * BLOCK + j] + wgt * k2
+            dst[(K_SUM + 3) * BLOCK + j] = k3 if first else dst[(K_SUM + 3) * BLOCK + j] + wgt * k3
+            dst[(K_SUM + 4) * BLOCK + j] = k4 if first else dst[(K_SUM + 4) * BLOCK + j] + wgt * k4
     c = dt / 6.0
-    s[S_X] = x + c * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-    s[S_Y] = y + c * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-    s[S_PSI] = psi + c * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-    s[S_VY] = vy + c * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
-    s[S_R] = r + c * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
+    for j in range(lo, hi):
+        for k in range(5):  # rows B_X .. B_R and their sums K_SUM .. K_SUM + 4
+            dst[k * BLOCK + j] = src[k * BLOCK + j] + c * dst[(K_SUM + k) * BLOCK + j]
+
+
+@_jit
+def body_block(tyre, src, dst, m, dt):  # type: ignore[no-untyped-def]
+    """:func:`_rk4_lanes` over the m lanes of a block: the purely dynamic model over all of them
+    in loops that the compiler vectorizes (a full block's with a constant trip count), then the
+    lanes whose speed is below V_KIN_HIGH at either end of the step once more with the low-speed
+    blend (a library tan among it). Two arrays, not one updated in place: with one, the vectorized
+    loop's runtime overlap test would fail and the scalar loop run instead."""
+    if m == BLOCK:
+        _rk4_lanes(tyre, False, src, dst, 0, BLOCK, dt)
+    else:  # the last block of a vector env, and the single env's one vehicle
+        _rk4_lanes(tyre, False, src, dst, 0, m, dt)
+    for j in range(m):
+        if VM.fmin(src[B_V0 * BLOCK + j], src[B_V1 * BLOCK + j]) < V_KIN_HIGH:
+            _rk4_lanes(tyre, True, src, dst, j, j + 1, dt)
+    for k in range(B_X, B_R + 1):  # the new body states are the next step's start
+        for j in range(m):
+            src[k * BLOCK + j] = dst[k * BLOCK + j]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -216,64 +304,64 @@ def body_rk4(p, tyre, dt, s, delta0, delta1, vx0, vx1):  # type: ignore[no-untyp
 # (agv_env.actuators.motor_step); the fast path is the exact zero-order hold of the linear parts,
 # taken when the current provably stays inside the limit over the step.
 # ---------------------------------------------------------------------------------------------
-@_jit
-def steering_motor_substep(p, s, u, dt):  # type: ignore[no-untyped-def]
-    i, w, th = s[S_SI], s[S_SW], s[S_STH]
-    imax = p[P_SI]
-    r, kb = p[P_SR], p[P_SKB]
+@_inline
+def steering_motor_substep(P, S, i, u, dt):  # type: ignore[no-untyped-def]
+    c, w, th = S[i, S_SI], S[i, S_SW], S[i, S_STH]
+    imax = P[i, P_SI]
+    r, kb = P[i, P_SR], P[i, P_SKB]
     fast = False
-    if p[P_SREAL] == 1.0 and abs(i) < imax * (1.0 - 1e-12):
+    if P[i, P_SREAL] == 1.0 and abs(c) < imax * (1.0 - 1e-12):
         a = P_SAD
         b = P_SBD
-        i_n = p[a] * i + p[a + 1] * w + p[a + 2] * th + p[b] * u
-        w_n = p[a + 3] * i + p[a + 4] * w + p[a + 5] * th + p[b + 1] * u
-        th_n = p[a + 6] * i + p[a + 7] * w + p[a + 8] * th + p[b + 2] * u
-        fast = zoh_stays_inside(i, w, i_n, w_n, u, 0.0, r, p[P_SL], kb, p[P_SJ], p[P_SB], imax, dt)
+        c_n = P[i, a] * c + P[i, a + 1] * w + P[i, a + 2] * th + P[i, b] * u
+        w_n = P[i, a + 3] * c + P[i, a + 4] * w + P[i, a + 5] * th + P[i, b + 1] * u
+        th_n = P[i, a + 6] * c + P[i, a + 7] * w + P[i, a + 8] * th + P[i, b + 2] * u
+        fast = zoh_stays_inside(P, i, P_SMC, c, w, c_n, w_n, u, 0.0, r, kb, P[i, P_SB], imax, dt)
     if not fast:
-        i_n, w_n, dth = motor_step(i, w, u, 0.0, r, p[P_SL], kb, p[P_SJ], p[P_SB], imax, dt)
+        c_n, w_n, dth = motor_step(P, i, P_SMC, c, w, u, 0.0, r, kb, P[i, P_SJ], P[i, P_SB], imax, dt)
         th_n = th + dth
-    th_max = p[P_DMAX] * p[P_SN]
+    th_max = P[i, P_DMAX] * P[i, P_SN]
     if th_n > th_max:  # inelastic stop
         th_n = th_max
-        w_n = min(w_n, 0.0)
+        w_n = VM.fmin(w_n, 0.0)
     elif th_n < -th_max:
         th_n = -th_max
-        w_n = max(w_n, 0.0)
-    s[S_SI], s[S_SW], s[S_STH] = i_n, w_n, th_n
+        w_n = VM.fmax(w_n, 0.0)
+    S[i, S_SI], S[i, S_SW], S[i, S_STH] = c_n, w_n, th_n
 
 
-@_jit
-def drive_load_torque(p, vx):  # type: ignore[no-untyped-def]
+@_inline
+def drive_load_torque(P, i, vx):  # type: ignore[no-untyped-def]
     """Rolling resistance plus aerodynamic drag, reflected to the drive rotor [N m]."""
-    return resistance_force(p[P_M], p[P_CRR], p[P_KAERO], vx) * p[P_RW] / p[P_DN]
+    return resistance_force(P[i, P_M], P[i, P_CRR], P[i, P_KAERO], vx) * P[i, P_RW] / P[i, P_DN]
 
 
-@_jit
-def drive_motor_substep(p, s, u, dt):  # type: ignore[no-untyped-def]
-    i, w = s[S_DI], s[S_DW]
-    load = drive_load_torque(p, s[S_VX])  # held over the physics step
-    imax = p[P_DI]
-    r, kb = p[P_DR], p[P_DKB]
-    if p[P_DREAL] == 1.0 and abs(i) < imax * (1.0 - 1e-12):
+@_inline
+def drive_motor_substep(P, S, i, u, dt):  # type: ignore[no-untyped-def]
+    c, w = S[i, S_DI], S[i, S_DW]
+    load = drive_load_torque(P, i, S[i, S_VX])  # held over the physics step
+    imax = P[i, P_DI]
+    r, kb = P[i, P_DR], P[i, P_DKB]
+    if P[i, P_DREAL] == 1.0 and abs(c) < imax * (1.0 - 1e-12):
         a, b, e = P_DAD, P_DBD, P_DED
-        i_n = p[a] * i + p[a + 1] * w + p[b] * u + p[e] * load
-        w_n = p[a + 2] * i + p[a + 3] * w + p[b + 1] * u + p[e + 1] * load
-        if zoh_stays_inside(i, w, i_n, w_n, u, load, r, p[P_DL], kb, p[P_DJ], p[P_DB], imax, dt):
-            s[S_DI] = i_n
-            s[S_DW] = w_n
+        c_n = P[i, a] * c + P[i, a + 1] * w + P[i, b] * u + P[i, e] * load
+        w_n = P[i, a + 2] * c + P[i, a + 3] * w + P[i, b + 1] * u + P[i, e + 1] * load
+        if zoh_stays_inside(P, i, P_DMC, c, w, c_n, w_n, u, load, r, kb, P[i, P_DB], imax, dt):
+            S[i, S_DI] = c_n
+            S[i, S_DW] = w_n
             return
-    i_n, w_n, _ = motor_step(i, w, u, load, r, p[P_DL], kb, p[P_DJ], p[P_DB], imax, dt)
-    s[S_DI] = i_n
-    s[S_DW] = w_n
+    c_n, w_n, _ = motor_step(P, i, P_DMC, c, w, u, load, r, kb, P[i, P_DJ], P[i, P_DB], imax, dt)
+    S[i, S_DI] = c_n
+    S[i, S_DW] = w_n
 
 
 # ---------------------------------------------------------------------------------------------
-# Reference lookup and projection (docs/physics.md#references)
+# Reference lookup and projection (docs/physics.md#references). A vehicle's table is rows
+# off .. off + last of the bank.
 # ---------------------------------------------------------------------------------------------
-@_jit
-def ref_index(ref, f):  # type: ignore[no-untyped-def]
-    """Row j and weight a with f = j + a, clamped to the table, for :func:`lerp`."""
-    last = ref.shape[0] - 1
+@_inline
+def ref_index(last, f):  # type: ignore[no-untyped-def]
+    """Row j and weight a with f = j + a, clamped to a table of last + 1 rows, for :func:`lerp`."""
     if f <= 0.0:
         return 0, 0.0
     if f >= last:
@@ -282,32 +370,31 @@ def ref_index(ref, f):  # type: ignore[no-untyped-def]
     return j, f - j
 
 
-@_jit
-def lerp(ref, j, a, col):  # type: ignore[no-untyped-def]
-    return ref[j, col] + a * (ref[j + 1, col] - ref[j, col])
+@_inline
+def lerp(bank, off, j, a, col):  # type: ignore[no-untyped-def]
+    return bank[off + j, col] + a * (bank[off + j + 1, col] - bank[off + j, col])
 
 
-@_jit
-def ref_interp(ref, f, col):  # type: ignore[no-untyped-def]
+@_inline
+def ref_interp(bank, off, last, f, col):  # type: ignore[no-untyped-def]
     """Linear interpolation of column ``col`` at fractional index ``f`` (clamped to the table)."""
-    j, a = ref_index(ref, f)
-    return lerp(ref, j, a, col)
+    j, a = ref_index(last, f)
+    return lerp(bank, off, j, a, col)
 
 
-@_jit
-def project(ref, x, y, start, window):  # type: ignore[no-untyped-def]
+@_inline
+def project(bank, off, last, x, y, start, window):  # type: ignore[no-untyped-def]
     """Fractional index of the point of the polyline nearest to (x, y), by a local search.
 
     Walks from ``start`` downhill in squared distance (at most ``window`` samples either way),
     then projects onto the two segments around the best sample. Local, so loops and crossings
     of the path keep their continuity.
     """
-    last = ref.shape[0] - 1
     j = min(max(int(start), 0), last)
-    d = (ref[j, R_X] - x) ** 2 + (ref[j, R_Y] - y) ** 2
+    d = (bank[off + j, R_X] - x) ** 2 + (bank[off + j, R_Y] - y) ** 2
     moved = 0
     while j < last and moved < window:
-        dn = (ref[j + 1, R_X] - x) ** 2 + (ref[j + 1, R_Y] - y) ** 2
+        dn = (bank[off + j + 1, R_X] - x) ** 2 + (bank[off + j + 1, R_Y] - y) ** 2
         if dn >= d:
             break
         j += 1
@@ -315,7 +402,7 @@ def project(ref, x, y, start, window):  # type: ignore[no-untyped-def]
         moved += 1
     if moved == 0:
         while j > 0 and moved < window:
-            dn = (ref[j - 1, R_X] - x) ** 2 + (ref[j - 1, R_Y] - y) ** 2
+            dn = (bank[off + j - 1, R_X] - x) ** 2 + (bank[off + j - 1, R_Y] - y) ** 2
             if dn >= d:
                 break
             j -= 1
@@ -326,12 +413,12 @@ def project(ref, x, y, start, window):  # type: ignore[no-untyped-def]
     for seg in (j - 1, j):
         if seg < 0 or seg >= last:
             continue
-        ax, ay = ref[seg, R_X], ref[seg, R_Y]
-        ex, ey = ref[seg + 1, R_X] - ax, ref[seg + 1, R_Y] - ay
+        ax, ay = bank[off + seg, R_X], bank[off + seg, R_Y]
+        ex, ey = bank[off + seg + 1, R_X] - ax, bank[off + seg + 1, R_Y] - ay
         ll = ex * ex + ey * ey
         if ll <= 0.0:
             continue
-        a = min(max(((x - ax) * ex + (y - ay) * ey) / ll, 0.0), 1.0)
+        a = VM.clip(((x - ax) * ex + (y - ay) * ey) / ll, 0.0, 1.0)
         dd = (ax + a * ex - x) ** 2 + (ay + a * ey - y) ** 2
         if dd < best_d:
             best_d = dd
@@ -339,124 +426,193 @@ def project(ref, x, y, start, window):  # type: ignore[no-untyped-def]
     return best_f
 
 
-@_jit
+@_inline
 def wrap_angle(a):  # type: ignore[no-untyped-def]
     """Wrap to [-pi, pi)."""
     return a - TWO_PI * math.floor((a + math.pi) * INV_TWO_PI)
 
 
-@_jit
-def observe_one(i, s, bank, meta, cfg, obs, out):  # type: ignore[no-untyped-def]
+@_inline
+def observe_one(i, S, bank, meta, cfg, obs, out):  # type: ignore[no-untyped-def]
     """Project onto vehicle i's reference; fill obs[i] (clipped to its bounds) and the info part
     of out[i].
 
     Returns the signed lateral error (reference minus actual, left of the vehicle positive).
     """
-    mi = meta[i]
-    off = int(mi[M_OFF])
-    ref = bank[off:off + int(mi[M_LEN])]
-    dt_ref = mi[M_DT]
-    x, y, psi, vy, r, vx = s[S_X], s[S_Y], s[S_PSI], s[S_VY], s[S_R], s[S_VX]
-    f = project(ref, x, y, s[S_IDX], int(cfg[C_WINDOW]))
-    s[S_IDX] = f
-    jp, ap = ref_index(ref, f)
-    xp = lerp(ref, jp, ap, R_X)
-    yp = lerp(ref, jp, ap, R_Y)
-    psip = lerp(ref, jp, ap, R_PSI)
-    sp, cp = math.sin(psip), math.cos(psip)
+    off = int(meta[i, M_OFF])
+    last = int(meta[i, M_LEN]) - 1
+    dt_ref = meta[i, M_DT]
+    x, y, psi, vy, r, vx = S[i, S_X], S[i, S_Y], S[i, S_PSI], S[i, S_VY], S[i, S_R], S[i, S_VX]
+    f = project(bank, off, last, x, y, S[i, S_IDX], int(cfg[C_WINDOW]))
+    S[i, S_IDX] = f
+    jp, ap = ref_index(last, f)
+    xp = lerp(bank, off, jp, ap, R_X)
+    yp = lerp(bank, off, jp, ap, R_Y)
+    psip = lerp(bank, off, jp, ap, R_PSI)
+    sp, cp = VM.sincos(psip)
     e_lat = -sp * (xp - x) + cp * (yp - y)
-    if mi[M_TIMING] == TIMING_TIME:
-        base = s[S_K] * cfg[C_DTCTRL] / dt_ref
+    if meta[i, M_TIMING] == TIMING_TIME:
+        base = S[i, S_K] * cfg[C_DTCTRL] / dt_ref
     else:
         base = f
-    jb, ab = ref_index(ref, base)
-    psid = lerp(ref, jb, ab, R_PSI)
-    vd = lerp(ref, jb, ab, R_V)
-    psid_dot = lerp(ref, jb, ab, R_PSID)
+    jb, ab = ref_index(last, base)
+    psid = lerp(bank, off, jb, ab, R_PSI)
+    vd = lerp(bank, off, jb, ab, R_V)
+    psid_dot = lerp(bank, off, jb, ab, R_PSID)
     e_psi = wrap_angle(psid - psi)
     e_v = vd - vx
     rel = psi - psip
-    o = obs[i]
-    o[L.O_HEADING_ERROR] = e_psi
-    o[L.O_HEADING_ERROR_RATE] = psid_dot - r
-    o[L.O_SPEED_ERROR] = e_v
-    o[L.O_LATERAL_ERROR] = e_lat
-    o[L.O_LATERAL_ERROR_RATE] = -vx * math.sin(rel) - vy * math.cos(rel)
-    o[L.O_YAW_RATE] = r
-    o[L.O_LATERAL_VELOCITY] = vy
-    o[L.O_SPEED] = vx
-    o[L.O_STEER_ANGLE] = s[S_DELTA]
-    o[L.O_STEER_RATE] = s[S_DRATE]
-    o[L.O_REF_YAW_RATE] = psid_dot
-    o[L.O_REF_YAW_ACCEL] = lerp(ref, jb, ab, R_PSIDD)
-    o[L.O_REF_SPEED] = vd
-    o[L.O_REF_ACCEL] = lerp(ref, jb, ab, R_VD)
+    srel, crel = VM.sincos(rel)
+    obs[i, L.O_HEADING_ERROR] = e_psi
+    obs[i, L.O_HEADING_ERROR_RATE] = psid_dot - r
+    obs[i, L.O_SPEED_ERROR] = e_v
+    obs[i, L.O_LATERAL_ERROR] = e_lat
+    obs[i, L.O_LATERAL_ERROR_RATE] = -vx * srel - vy * crel
+    obs[i, L.O_YAW_RATE] = r
+    obs[i, L.O_LATERAL_VELOCITY] = vy
+    obs[i, L.O_SPEED] = vx
+    obs[i, L.O_STEER_ANGLE] = S[i, S_DELTA]
+    obs[i, L.O_STEER_RATE] = S[i, S_DRATE]
+    obs[i, L.O_REF_YAW_RATE] = psid_dot
+    obs[i, L.O_REF_YAW_ACCEL] = lerp(bank, off, jb, ab, R_PSIDD)
+    obs[i, L.O_REF_SPEED] = vd
+    obs[i, L.O_REF_ACCEL] = lerp(bank, off, jb, ab, R_VD)
     for j in range(N_PREVIEW):
-        o[L.O_PREVIEW + j] = ref_interp(ref, base + cfg[C_PREVIEW + j] / dt_ref, R_KAPPA)
-    for j in range(o.shape[0]):
-        v = o[j]
+        obs[i, L.O_PREVIEW + j] = ref_interp(bank, off, last, base + cfg[C_PREVIEW + j] / dt_ref, R_KAPPA)
+    for j in range(obs.shape[1]):
+        v = obs[i, j]
         if v != v:  # NaN never leaves the env: the step is flagged terminated instead
             v = 0.0
-        o[j] = min(max(v, cfg[C_LO + j]), cfg[C_HI + j])
-    n = out[i]
-    n[L.I_T] = s[S_K] * cfg[C_DTCTRL]
-    n[L.I_X] = x
-    n[L.I_Y] = y
-    n[L.I_HEADING] = wrap_angle(psi)
-    n[L.I_SPEED] = vx
-    n[L.I_YAW_RATE] = r
-    n[L.I_STEER_ANGLE] = s[S_DELTA]
-    n[L.I_HEADING_ERROR] = e_psi
-    n[L.I_SPEED_ERROR] = e_v
-    n[L.I_LATERAL_ERROR] = e_lat
-    n[L.I_X_REF] = lerp(ref, jb, ab, R_X)
-    n[L.I_Y_REF] = lerp(ref, jb, ab, R_Y)
-    n[L.I_HEADING_REF] = wrap_angle(psid)
-    n[L.I_SPEED_REF] = vd
-    n[L.I_U_STEER] = s[S_US]
-    n[L.I_U_DRIVE] = s[S_UD]
-    n[L.I_SCENARIO] = mi[M_SCEN]
+        obs[i, j] = VM.clip(v, cfg[C_LO + j], cfg[C_HI + j])
+    out[i, L.I_T] = S[i, S_K] * cfg[C_DTCTRL]
+    out[i, L.I_X] = x
+    out[i, L.I_Y] = y
+    out[i, L.I_HEADING] = wrap_angle(psi)
+    out[i, L.I_SPEED] = vx
+    out[i, L.I_YAW_RATE] = r
+    out[i, L.I_STEER_ANGLE] = S[i, S_DELTA]
+    out[i, L.I_HEADING_ERROR] = e_psi
+    out[i, L.I_SPEED_ERROR] = e_v
+    out[i, L.I_LATERAL_ERROR] = e_lat
+    out[i, L.I_X_REF] = lerp(bank, off, jb, ab, R_X)
+    out[i, L.I_Y_REF] = lerp(bank, off, jb, ab, R_Y)
+    out[i, L.I_HEADING_REF] = wrap_angle(psid)
+    out[i, L.I_SPEED_REF] = vd
+    out[i, L.I_U_STEER] = S[i, S_US]
+    out[i, L.I_U_DRIVE] = S[i, S_UD]
+    out[i, L.I_SCENARIO] = meta[i, M_SCEN]
     return e_lat
 
 
 # ---------------------------------------------------------------------------------------------
-# One control step for one vehicle
+# One control step for a block of vehicles
 # ---------------------------------------------------------------------------------------------
 @_jit
-def advance_one(s, p, cfg, a0, a1):  # type: ignore[no-untyped-def]
-    """Apply the normalized action (a0, a1) in [-1, 1] for one control period."""
+def advance_block(S, P, cfg, action, skip, lo, m, src, dst):  # type: ignore[no-untyped-def]
+    """Apply the normalized actions (clipped to [-1, 1]) to vehicles lo .. lo + m - 1 (those not
+    in ``skip``) for one control period: per physics step the motors of each vehicle (scalar: the
+    current limit branches), then the body of all (:func:`body_block`, vectorized). The body
+    states live in the block's scratch ``src`` over the physics steps (the motors do not read
+    them) and go back to S at the end."""
     mode = int(cfg[C_MODE])
     tyre = int(cfg[C_TYRE])
     nsub = int(cfg[C_NSUB])
     dt = cfg[C_DTSIM]
-    us, ud = action_to_inputs(mode, p, a0, a1, s[S_DELTA], s[S_DRATE], s[S_VX])
-    s[S_US] = us
-    s[S_UD] = ud
-    if mode == MODE_IDEAL:  # us: road-wheel angle, ud: acceleration, applied at once
-        s[S_DRATE] = (us - s[S_DELTA]) / cfg[C_DTCTRL]
-        s[S_DELTA] = us
-        # the ideal drive tops out where the drive motor does (its no-load speed, Vmax / kb)
-        v_top = p[P_DV] / p[P_DKB] * p[P_RW] / p[P_DN]
-        for _ in range(nsub):
-            vx0 = s[S_VX]
-            vx1 = min(max(vx0 + ud * dt, -v_top), v_top)
-            body_rk4(p, tyre, dt, s, us, us, vx0, vx1)
-            s[S_VX] = vx1
-        s[S_DW] = s[S_VX] * p[P_DN] / p[P_RW]
-        return
-    inv_ns = 1.0 / p[P_SN]
-    v_per_w = p[P_RW] / p[P_DN]
+    for j in range(m):
+        i = lo + j
+        _put_body_constants(P, i, src, j)
+        src[B_X * BLOCK + j], src[B_Y * BLOCK + j], src[B_PSI * BLOCK + j] = S[i, S_X], S[i, S_Y], S[i, S_PSI]
+        src[B_VY * BLOCK + j], src[B_R * BLOCK + j] = S[i, S_VY], S[i, S_R]
+        if skip[i]:
+            continue
+        a0 = VM.clip(action[i, 0], -1.0, 1.0)
+        a1 = VM.clip(action[i, 1], -1.0, 1.0)
+        us, ud = action_to_inputs(mode, P, i, a0, a1, S[i, S_DELTA], S[i, S_DRATE], S[i, S_VX])
+        S[i, S_US] = us
+        S[i, S_UD] = ud
+        if mode == MODE_IDEAL:  # us: road-wheel angle, ud: acceleration, applied at once
+            S[i, S_DRATE] = (us - S[i, S_DELTA]) / cfg[C_DTCTRL]
+            S[i, S_DELTA] = us
     for _ in range(nsub):
-        delta0 = s[S_STH] * inv_ns
-        vx0 = s[S_VX]
-        steering_motor_substep(p, s, us, dt)
-        drive_motor_substep(p, s, ud, dt)
-        delta1 = s[S_STH] * inv_ns
-        vx1 = s[S_DW] * v_per_w
-        body_rk4(p, tyre, dt, s, delta0, delta1, vx0, vx1)
-        s[S_VX] = vx1
-    s[S_DELTA] = s[S_STH] * inv_ns
-    s[S_DRATE] = s[S_SW] * inv_ns
+        for j in range(m):
+            i = lo + j
+            if skip[i]:  # a lane that moves nothing: its results are not written back
+                src[B_D0 * BLOCK + j] = src[B_D1 * BLOCK + j] = 0.0
+                src[B_V0 * BLOCK + j] = src[B_V1 * BLOCK + j] = V_KIN_HIGH
+                continue
+            if mode == MODE_IDEAL:
+                # the ideal drive tops out where the drive motor does (its no-load speed, Vmax / kb)
+                v_top = P[i, P_DV] / P[i, P_DKB] * P[i, P_RW] / P[i, P_DN]
+                vx0 = S[i, S_VX]
+                vx1 = VM.clip(vx0 + S[i, S_UD] * dt, -v_top, v_top)
+                delta0 = delta1 = S[i, S_US]
+            else:
+                inv_ns = 1.0 / P[i, P_SN]
+                delta0 = S[i, S_STH] * inv_ns
+                vx0 = S[i, S_VX]
+                steering_motor_substep(P, S, i, S[i, S_US], dt)
+                drive_motor_substep(P, S, i, S[i, S_UD], dt)
+                delta1 = S[i, S_STH] * inv_ns
+                vx1 = S[i, S_DW] * (P[i, P_RW] / P[i, P_DN])
+            S[i, S_VX] = vx1
+            src[B_D0 * BLOCK + j], src[B_D1 * BLOCK + j] = delta0, delta1
+            src[B_V0 * BLOCK + j], src[B_V1 * BLOCK + j] = vx0, vx1
+        body_block(tyre, src, dst, m, dt)
+    for j in range(m):
+        i = lo + j
+        if skip[i]:
+            continue
+        S[i, S_X], S[i, S_Y], S[i, S_PSI] = src[B_X * BLOCK + j], src[B_Y * BLOCK + j], src[B_PSI * BLOCK + j]
+        S[i, S_VY], S[i, S_R] = src[B_VY * BLOCK + j], src[B_R * BLOCK + j]
+        if mode == MODE_IDEAL:
+            S[i, S_DW] = S[i, S_VX] * P[i, P_DN] / P[i, P_RW]
+        else:
+            inv_ns = 1.0 / P[i, P_SN]
+            S[i, S_DELTA] = S[i, S_STH] * inv_ns
+            S[i, S_DRATE] = S[i, S_SW] * inv_ns
+
+
+@_jit
+def finish_one(i, S, bank, meta, cfg, action, obs, out, flags):  # type: ignore[no-untyped-def]
+    """Vehicle i after its control step: the step count, observation, reward terms and flags."""
+    w0 = C_W0
+    r0 = OUT_REWARD0
+    a0 = VM.clip(action[i, 0], -1.0, 1.0)
+    a1 = VM.clip(action[i, 1], -1.0, 1.0)
+    S[i, S_K] += 1.0
+    e_lat = observe_one(i, S, bank, meta, cfg, obs, out)
+    finite = True
+    for j in range(N_STATE):
+        if not math.isfinite(S[i, j]):
+            finite = False
+    da0 = a0 - S[i, S_A0]
+    da1 = a1 - S[i, S_A1]
+    S[i, S_A0] = a0
+    S[i, S_A1] = a1
+    vx = S[i, S_VX]
+    lost = abs(out[i, L.I_HEADING_ERROR]) > cfg[C_MAX_HEADING] or (
+        vx > SLIP_MIN_SPEED and abs(S[i, S_VY]) > cfg[C_SLIP_TAN] * vx)  # |atan(vy / vx)| > limit
+    terminated = (not finite) or abs(e_lat) > meta[i, M_CORRIDOR] or lost
+    if finite:
+        # each term in [-w, 0] (see layout.REWARD_TERMS); float64 from the float32 observation
+        q_lat = VM.fmin(abs(e_lat) / REWARD_LATERAL_SCALE, 1.0)
+        q_psi = float(obs[i, L.O_HEADING_ERROR]) / REWARD_HEADING_SCALE
+        q_v = VM.fmin(abs(float(obs[i, L.O_SPEED_ERROR])) / REWARD_SPEED_SCALE, 1.0)
+        out[i, r0 + W_LAT] = -cfg[w0 + W_LAT] * q_lat * q_lat
+        out[i, r0 + W_HEAD] = -cfg[w0 + W_HEAD] * VM.fmin(q_psi * q_psi, 1.0)
+        out[i, r0 + W_SPEED] = -cfg[w0 + W_SPEED] * q_v * q_v
+        out[i, r0 + W_EFFORT] = -cfg[w0 + W_EFFORT] * 0.5 * (a0 * a0 + a1 * a1)
+        out[i, r0 + W_RATE] = -cfg[w0 + W_RATE] * 0.25 * (abs(da0) + abs(da1))  # total variation of a
+        out[i, r0 + W_ALIVE] = 0.0 if terminated else cfg[w0 + W_ALIVE]
+    else:
+        for j in range(r0, r0 + N_REWARD):
+            out[i, j] = 0.0
+    total = 0.0
+    for j in range(r0, r0 + N_REWARD):
+        total += out[i, j]
+    out[i, OUT_REWARD] = total
+    flags[i, 0] = terminated
+    flags[i, 1] = S[i, S_K] >= cfg[C_HSTEPS]
 
 
 def _step_impl(state, params, bank, meta, cfg, action, skip, obs, out, flags):  # type: ignore[no-untyped-def]
@@ -467,56 +623,25 @@ def _step_impl(state, params, bank, meta, cfg, action, skip, obs, out, flags):  
     ``flags[i, 0]``: terminated (a non-finite state, beyond its corridor, or a loss of control:
     heading error or body slip angle beyond its limit), ``flags[i, 1]``: truncated (horizon
     reached). A terminated step earns no alive bonus. Finite actions are clipped to [-1, 1].
+    Vehicles go in blocks of ``cfg[C_LANES]`` (at most BLOCK; each block's physics in
+    :func:`advance_block`); with prange the blocks are shared among the threads.
     """
     n = state.shape[0]
     for i in range(n):
         if not (math.isfinite(action[i, 0]) and math.isfinite(action[i, 1])):
             return i
-    w0 = C_W0
-    r0 = OUT_REWARD0
-    for i in prange(n):
-        if skip[i]:
-            continue
-        s = state[i]
-        a0 = min(max(action[i, 0], -1.0), 1.0)
-        a1 = min(max(action[i, 1], -1.0), 1.0)
-        advance_one(s, params[i], cfg, a0, a1)
-        s[S_K] += 1.0
-        e_lat = observe_one(i, s, bank, meta, cfg, obs, out)
-        finite = True
-        for j in range(N_STATE):
-            if not math.isfinite(s[j]):
-                finite = False
-        o = obs[i]
-        da0 = a0 - s[S_A0]
-        da1 = a1 - s[S_A1]
-        s[S_A0] = a0
-        s[S_A1] = a1
-        rw = out[i]
-        vx = s[S_VX]
-        lost = abs(rw[L.I_HEADING_ERROR]) > cfg[C_MAX_HEADING] or (
-            vx > SLIP_MIN_SPEED and abs(s[S_VY]) > cfg[C_SLIP_TAN] * vx)  # |atan(vy / vx)| > limit
-        terminated = (not finite) or abs(e_lat) > meta[i, M_CORRIDOR] or lost
-        if finite:
-            # each term in [-w, 0] (see layout.REWARD_TERMS); float64 from the float32 observation
-            q_lat = min(abs(e_lat) / REWARD_LATERAL_SCALE, 1.0)
-            q_psi = float(o[L.O_HEADING_ERROR]) / REWARD_HEADING_SCALE
-            q_v = min(abs(float(o[L.O_SPEED_ERROR])) / REWARD_SPEED_SCALE, 1.0)
-            rw[r0 + W_LAT] = -cfg[w0 + W_LAT] * q_lat * q_lat
-            rw[r0 + W_HEAD] = -cfg[w0 + W_HEAD] * min(q_psi * q_psi, 1.0)
-            rw[r0 + W_SPEED] = -cfg[w0 + W_SPEED] * q_v * q_v
-            rw[r0 + W_EFFORT] = -cfg[w0 + W_EFFORT] * 0.5 * (a0 * a0 + a1 * a1)
-            rw[r0 + W_RATE] = -cfg[w0 + W_RATE] * 0.25 * (abs(da0) + abs(da1))  # total variation of a
-            rw[r0 + W_ALIVE] = 0.0 if terminated else cfg[w0 + W_ALIVE]
-        else:
-            for j in range(r0, r0 + N_REWARD):
-                rw[j] = 0.0
-        total = 0.0
-        for j in range(r0, r0 + N_REWARD):
-            total += rw[j]
-        rw[OUT_REWARD] = total
-        flags[i, 0] = terminated
-        flags[i, 1] = s[S_K] >= cfg[C_HSTEPS]
+    lanes = min(max(int(cfg[C_LANES]), 1), BLOCK)
+    nblocks = (n + lanes - 1) // lanes
+    for b in prange(nblocks):
+        lo = b * lanes
+        m = min(lanes, n - lo)
+        scratch = np.empty(2 * BODY_ROWS * BLOCK)  # one allocation: a step of one vehicle feels it
+        src = scratch[:BODY_ROWS * BLOCK]
+        dst = scratch[BODY_ROWS * BLOCK:]
+        advance_block(state, params, cfg, action, skip, lo, m, src, dst)
+        for i in range(lo, lo + m):
+            if not skip[i]:
+                finish_one(i, state, bank, meta, cfg, action, obs, out, flags)
     return -1
 
 
@@ -532,27 +657,24 @@ def _init_impl(state, params, bank, meta, cfg, rows, unit, noise, fixed, obs, ou
     mode = int(cfg[C_MODE])
     for k in range(rows.shape[0]):
         i = rows[k]
-        s = state[i]
-        p = params[i]
-        mi = meta[i]
-        off = int(mi[M_OFF])
+        off = int(meta[i, M_OFF])
         psi0 = bank[off, R_PSI]
         lat = noise[0] * (2.0 * unit[k, 0] - 1.0) if fixed[0] != fixed[0] else fixed[0]
         head = noise[1] * (2.0 * unit[k, 1] - 1.0) if fixed[1] != fixed[1] else fixed[1]
         v = bank[off, R_V] + noise[2] * (2.0 * unit[k, 2] - 1.0) if fixed[2] != fixed[2] else fixed[2]
         v = max(v, 0.0)
         for j in range(N_STATE):
-            s[j] = 0.0
-        s[S_X] = bank[off, R_X] - lat * math.sin(psi0)
-        s[S_Y] = bank[off, R_Y] + lat * math.cos(psi0)
-        s[S_PSI] = mi[M_PSI0] + head
-        s[S_VX] = v
-        w, i_d, u_d, a1 = steady_drive(p, mode, v)
-        s[S_DW] = w
-        s[S_DI] = i_d
-        s[S_UD] = u_d
-        s[S_A1] = a1  # the previous action is the steady one, so the first control-rate term is fair
-        observe_one(i, s, bank, meta, cfg, obs, out)
+            state[i, j] = 0.0
+        state[i, S_X] = bank[off, R_X] - lat * math.sin(psi0)
+        state[i, S_Y] = bank[off, R_Y] + lat * math.cos(psi0)
+        state[i, S_PSI] = meta[i, M_PSI0] + head
+        state[i, S_VX] = v
+        w, i_d, u_d, a1 = steady_drive(params[i], mode, v)
+        state[i, S_DW] = w
+        state[i, S_DI] = i_d
+        state[i, S_UD] = u_d
+        state[i, S_A1] = a1  # the previous action is the steady one, so the first control-rate term is fair
+        observe_one(i, state, bank, meta, cfg, obs, out)
         for j in range(OUT_REWARD0, N_OUT):
             out[i, j] = 0.0
         flags[i, 0] = False
@@ -675,11 +797,12 @@ def _renamed(f, name):  # type: ignore[no-untyped-def]
     return g
 
 
-step_serial = njit(cache=True, nogil=True)(_step_impl)
-step_parallel = njit(cache=True, nogil=True, parallel=True)(_renamed(_step_impl, "_step_impl_parallel"))
-init_rows = njit(cache=True, nogil=True)(_init_impl)
+step_serial = njit(cache=True, nogil=True, error_model="numpy")(_step_impl)
+step_parallel = njit(cache=True, nogil=True, error_model="numpy", parallel=True)(
+    _renamed(_step_impl, "_step_impl_parallel"))
+init_rows = njit(cache=True, nogil=True, error_model="numpy")(_init_impl)
 
 __all__ = [
-    "body_derivatives", "init_rows", "project",
-    "step_parallel", "step_serial", "wrap_angle",
+    "body_derivatives", "init_rows",
+    "step_parallel", "step_serial",
 ]

@@ -22,9 +22,10 @@ import math
 from numba import njit
 
 from agv_env import layout as L
+from agv_env import vecmath as VM
 from agv_env.params import GRAVITY
 
-_jit = njit(cache=True, nogil=True)
+_jit = njit(cache=True, nogil=True, error_model="numpy")
 
 _LIMIT_TOL = 1e-12  # relative: a current this close to the limit counts as at the limit
 _MAX_PHASES = 64  # phase switches handled within one physics step (a handful in practice)
@@ -48,28 +49,6 @@ __all__ = [
 # Motor with a current-limiting driver
 # ---------------------------------------------------------------------------------------------
 @_jit
-def _modes(a11, a12, a21, a22):  # type: ignore[no-untyped-def]
-    """(s, m11, d2, q) of the 2x2 motor matrix: s = tr A / 2, A - sI = [[m11, a12], [a21, -m11]],
-    d2 = m11^2 + a12 a21 (> 0: real modes s +- q), q = sqrt|d2|."""
-    s = 0.5 * (a11 + a22)
-    m11 = 0.5 * (a11 - a22)
-    d2 = m11 * m11 + a12 * a21
-    return s, m11, d2, math.sqrt(abs(d2))
-
-
-@_jit
-def _setup(u, load, resistance, inductance, kb, inertia, friction):  # type: ignore[no-untyped-def]
-    """The voltage-driven motor: A = [[a11, a12], [a21, a22]] over (i, w) and its steady state
-    (i_ss, w_ss) under voltage u and load torque ``load``."""
-    a11 = -resistance / inductance
-    a12 = -kb / inductance
-    a21 = kb / inertia
-    a22 = -friction / inertia
-    den = resistance * friction + kb * kb
-    return a11, a12, a21, a22, (friction * u + kb * load) / den, (kb * u - resistance * load) / den
-
-
-@_jit
 def _angle(a11, a21, det, w_ss, y0, y1, e0, e1, tau):  # type: ignore[no-untyped-def]
     """Rotor angle increment over tau of the voltage-driven motor whose deviation went from
     (y0, y1) to (e0, e1): int w = w_ss tau + [A^-1 (y(tau) - y0)]_1."""
@@ -77,22 +56,31 @@ def _angle(a11, a21, det, w_ss, y0, y1, e0, e1, tau):  # type: ignore[no-untyped
 
 
 @_jit
-def _free(s, m11, d2, q, a12, a21, y0, y1, tau):  # type: ignore[no-untyped-def]
-    """e^{A tau} y for the 2x2 motor matrix A, by Cayley-Hamilton:
-    e^{A t} = e^{s t} (c(t) I + g(t) (A - s I)), for real or complex modes."""
+def _cg(s, d2, q, tau):  # type: ignore[no-untyped-def]
+    """c and g of e^{A tau} = e^{s tau} (c(tau) I + g(tau) (A - s I)) (Cayley-Hamilton), folded
+    with e^{s tau}, for real or complex modes."""
     if d2 > 0.0:  # e^{s t} cosh(q t) and e^{s t} sinh(q t) / q from the two modal exps
         ep = math.exp((s + q) * tau)
         em = math.exp((s - q) * tau)
-        c = 0.5 * (ep + em)
-        g = 0.5 * (ep - em) / q
-    elif d2 < 0.0:
+        return 0.5 * (ep + em), 0.5 * (ep - em) / q
+    if d2 < 0.0:
         es = math.exp(s * tau)
-        c = es * math.cos(q * tau)
-        g = es * math.sin(q * tau) / q
-    else:
-        c = math.exp(s * tau)
-        g = c * tau
+        return es * math.cos(q * tau), es * math.sin(q * tau) / q
+    c = math.exp(s * tau)
+    return c, c * tau
+
+
+@_jit
+def _apply(c, g, m11, a12, a21, y0, y1):  # type: ignore[no-untyped-def]
+    """e^{A tau} y from c and g of :func:`_cg`."""
     return c * y0 + g * (m11 * y0 + a12 * y1), c * y1 + g * (a21 * y0 - m11 * y1)
+
+
+@_jit
+def _free(s, m11, d2, q, a12, a21, y0, y1, tau):  # type: ignore[no-untyped-def]
+    """e^{A tau} y for the 2x2 motor matrix A."""
+    c, g = _cg(s, d2, q, tau)
+    return _apply(c, g, m11, a12, a21, y0, y1)
 
 
 @_jit
@@ -174,19 +162,27 @@ def _phi(k, tau):  # type: ignore[no-untyped-def]
 
 
 @_jit
-def motor_step(i, w, u, load, resistance, inductance, kb, inertia, friction, imax, h):  # type: ignore[no-untyped-def]
+def motor_step(P, row, m, i, w, u, load, resistance, kb, inertia, friction, imax, h):  # type: ignore[no-untyped-def]
     """Exact solution of the current-limited DC motor over ``h`` seconds of constant voltage
     ``u`` [V] and load torque ``load`` [N m] (see the module doc).
 
+    ``P[row, m:m + N_MC]`` are the motor's constants (agv_env.layout ``MC_*``, from
+    :func:`agv_env.dynamics.motor_constants` for a step of ``h``): what depends on the step length
+    alone (the modal exponentials, the current-driven phase's integrals) is read from there when a
+    phase spans the whole step, the common case.
+
     :return: current [A], rotor speed [rad/s] and rotor angle increment [rad] after ``h``
     """
-    a11, a12, a21, a22, i_ss, w_ss = _setup(u, load, resistance, inductance, kb, inertia, friction)
-    s, m11, d2, q = _modes(a11, a12, a21, a22)
-    det = a11 * a22 - a12 * a21
-    k = friction / inertia
+    a11, a12, a21, a22 = P[row, m + L.MC_A11], P[row, m + L.MC_A12], P[row, m + L.MC_A21], P[row, m + L.MC_A22]
+    den = P[row, m + L.MC_DEN]
+    i_ss = (friction * u + kb * load) / den
+    w_ss = (kb * u - resistance * load) / den
+    s, m11, d2, q = P[row, m + L.MC_S], P[row, m + L.MC_M11], P[row, m + L.MC_D2], P[row, m + L.MC_Q]
+    det = P[row, m + L.MC_DET]
+    k = P[row, m + L.MC_K]
     lim_in = imax * (1.0 - _LIMIT_TOL)
     tol = 1e-12 * h
-    i = min(max(i, -imax), imax)
+    i = VM.clip(i, -imax, imax)
     th = 0.0
     t = 0.0
     for _ in range(_MAX_PHASES):
@@ -209,8 +205,11 @@ def motor_step(i, w, u, load, resistance, inductance, kb, inertia, friction, ima
                 z = k * target / accel  # phi1(tau) = target / accel
                 if z < 1.0:
                     tau = -math.log1p(-z) / k if k > 0.0 else target / accel
-            step = min(tau, rem)
-            p1, p2 = _phi(k, step)
+            step = VM.fmin(tau, rem)
+            if step == h:
+                p1, p2 = P[row, m + L.MC_PHI1], P[row, m + L.MC_PHI2]
+            else:
+                p1, p2 = _phi(k, step)
             th += w * step + accel * p2
             w = (u - resistance * i) / kb if tau <= rem else w + accel * p1
             t += step
@@ -218,7 +217,10 @@ def motor_step(i, w, u, load, resistance, inductance, kb, inertia, friction, ima
         # voltage-driven: the deviation from the steady state evolves by e^{A tau}
         y0 = i - i_ss
         y1 = w - w_ss
-        e0, e1 = _free(s, m11, d2, q, a12, a21, y0, y1, rem)
+        if rem == h:
+            e0, e1 = _apply(P[row, m + L.MC_CH], P[row, m + L.MC_GH], m11, a12, a21, y0, y1)
+        else:
+            e0, e1 = _free(s, m11, d2, q, a12, a21, y0, y1, rem)
         tc = rem
         lim = 0.0
         slope0 = a11 * y0 + a12 * y1
@@ -254,30 +256,44 @@ def motor_step(i, w, u, load, resistance, inductance, kb, inertia, friction, ima
         y1 = w - w_ss
         e0, e1 = _free(s, m11, d2, q, a12, a21, y0, y1, rem)
         th += _angle(a11, a21, det, w_ss, y0, y1, e0, e1, rem)
-        i = min(max(i_ss + e0, -imax), imax)
+        i = VM.clip(i_ss + e0, -imax, imax)
         w = w_ss + e1
     return i, w, th
 
 
 @_jit
-def zoh_stays_inside(i, w, i_n, w_n, u, load, resistance, inductance, kb, inertia, friction, imax, h):  # type: ignore[no-untyped-def]
+def zoh_stays_inside(P, row, m, i, w, i_n, w_n, u, load, resistance, kb, friction, imax, h):  # type: ignore[no-untyped-def]
     """Whether the unconstrained step from current i to i_n (speed w to w_n), starting inside the
-    limit, stayed inside it throughout, so the kernels may keep their exact zero-order hold.
+    limit, stayed inside it throughout, so the kernels may keep their exact zero-order hold
+    (the motor's constants in ``P[row, m:]`` as for :func:`motor_step`).
 
     For real modes the current's slope has at most one zero: inside at both ends with the slope
-    of one sign at both means monotone, hence inside; otherwise its one extremum is checked in
-    closed form. (Complex modes do not come here: they always take :func:`motor_step`.)
+    of one sign at both means monotone, hence inside. Otherwise a bound decides most steps without
+    a transcendental: with both modes decaying, i(t) - i_ss = alpha e^{(s+q) t} + beta e^{(s-q) t}
+    never exceeds |alpha| + |beta| (kept 1e-9 inside the limit, so the answer is the one the exact
+    test would give); failing that, the one extremum is checked in closed form. (Complex modes do
+    not come here: they always take :func:`motor_step`.)
     """
     if abs(i_n) > imax:
         return False
     if (u - resistance * i - kb * w) * (u - resistance * i_n - kb * w_n) >= 0.0:
         return True
-    a11, a12, a21, a22, i_ss, w_ss = _setup(u, load, resistance, inductance, kb, inertia, friction)
-    s, m11, d2, q = _modes(a11, a12, a21, a22)
-    te = _first_extremum(m11, d2, q, a11, a12, a21, a22, i - i_ss, w - w_ss, 0.0)
+    den = P[row, m + L.MC_DEN]
+    i_ss = (friction * u + kb * load) / den
+    w_ss = (kb * u - resistance * load) / den
+    y0 = i - i_ss
+    y1 = w - w_ss
+    m11, a12 = P[row, m + L.MC_M11], P[row, m + L.MC_A12]
+    if P[row, m + L.MC_DECAY] == 1.0:
+        mix = (m11 * y0 + a12 * y1) * P[row, m + L.MC_INVQ]
+        if abs(i_ss) + 0.5 * (abs(y0 + mix) + abs(y0 - mix)) <= imax * (1.0 - 1e-9):
+            return True
+    s, d2, q = P[row, m + L.MC_S], P[row, m + L.MC_D2], P[row, m + L.MC_Q]
+    a11, a21, a22 = P[row, m + L.MC_A11], P[row, m + L.MC_A21], P[row, m + L.MC_A22]
+    te = _first_extremum(m11, d2, q, a11, a12, a21, a22, y0, y1, 0.0)
     if te >= h:
         return True
-    p0, _ = _free(s, m11, d2, q, a12, a21, i - i_ss, w - w_ss, te)
+    p0, _ = _free(s, m11, d2, q, a12, a21, y0, y1, te)
     return abs(i_ss + p0) <= imax
 
 
@@ -288,7 +304,7 @@ def zoh_stays_inside(i, w, i_n, w_n, u, load, resistance, inductance, kb, inerti
 def steer_servo_voltage(kp, kd, vmax, delta_cmd, delta, delta_rate):  # type: ignore[no-untyped-def]
     """PD position servo on the road-wheel angle -> steering motor voltage, clipped to +-Vmax."""
     u = kp * (delta_cmd - delta) - kd * delta_rate
-    return min(max(u, -vmax), vmax)
+    return VM.clip(u, -vmax, vmax)
 
 
 @_jit
@@ -298,7 +314,7 @@ def drive_current_voltage(resistance, kb, gear, wheel_radius, vmax, torque_cmd, 
     u = R i* + kb w with i* = T*/kb and w = vx N / r_w (back-EMF feedforward); clipped to +-Vmax.
     """
     u = resistance * torque_cmd / kb + kb * speed * gear / wheel_radius
-    return min(max(u, -vmax), vmax)
+    return VM.clip(u, -vmax, vmax)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -313,18 +329,18 @@ def resistance_force(mass, rolling, k_aero, vx):  # type: ignore[no-untyped-def]
 
 
 @_jit
-def action_to_inputs(mode, p, a0, a1, delta, delta_rate, vx):  # type: ignore[no-untyped-def]
-    """Normalized action (a0, a1) in [-1, 1] -> the physical inputs the plant receives: motor
-    voltages [V] (``voltage``; ``setpoint`` through the servo and current loops), or road-wheel
-    angle [rad] and acceleration [m/s^2] (``ideal``)."""
+def action_to_inputs(mode, P, i, a0, a1, delta, delta_rate, vx):  # type: ignore[no-untyped-def]
+    """Normalized action (a0, a1) in [-1, 1] of vehicle i (row i of the params array P) -> the
+    physical inputs its plant receives: motor voltages [V] (``voltage``; ``setpoint`` through the
+    servo and current loops), or road-wheel angle [rad] and acceleration [m/s^2] (``ideal``)."""
     if mode == L.MODE_IDEAL:
-        return a0 * p[L.P_DMAX], a1 * p[L.P_AMAX]
+        return a0 * P[i, L.P_DMAX], a1 * P[i, L.P_AMAX]
     if mode == L.MODE_SETPOINT:
-        us = steer_servo_voltage(p[L.P_KP], p[L.P_KD], p[L.P_SV], a0 * p[L.P_DMAX], delta, delta_rate)
-        ud = drive_current_voltage(p[L.P_DR], p[L.P_DKB], p[L.P_DN], p[L.P_RW], p[L.P_DV],
-                                   a1 * p[L.P_DKB] * p[L.P_DI], vx)
+        us = steer_servo_voltage(P[i, L.P_KP], P[i, L.P_KD], P[i, L.P_SV], a0 * P[i, L.P_DMAX], delta, delta_rate)
+        ud = drive_current_voltage(P[i, L.P_DR], P[i, L.P_DKB], P[i, L.P_DN], P[i, L.P_RW], P[i, L.P_DV],
+                                   a1 * P[i, L.P_DKB] * P[i, L.P_DI], vx)
         return us, ud
-    return a0 * p[L.P_SV], a1 * p[L.P_DV]
+    return a0 * P[i, L.P_SV], a1 * P[i, L.P_DV]
 
 
 @_jit

@@ -154,6 +154,7 @@ class TrackingCore:
         self.flags = np.zeros((n, 2), dtype=np.bool_)
         self.no_skip = np.zeros(n, dtype=np.bool_)
         self.kernels = _backend.kernels(parallel=n > 1)  # compiled ahead of time or by numba's JIT
+        c[L.C_LANES] = lanes_per_block(n)
         noise = cfg["initial_noise"]
         #: amplitudes of the initial-state noise, the kernel's order: lateral, heading, speed
         self.initial_noise = np.array([noise[k] for k in INITIAL_NOISE_KEYS])
@@ -313,6 +314,18 @@ class TrackingCore:
         if bad >= 0:
             raise ValueError(f"action {a[bad].tolist()} of env {bad} is not finite; actions must be "
                              "finite (values outside [-1, 1] are clipped); nothing was stepped")
+
+
+def lanes_per_block(num_envs: int) -> int:
+    """Vehicles per block of the kernel's step: full blocks (agv_env.layout ``BLOCK``, the
+    vectorized width) when there are enough vehicles, else as many blocks as numba has threads,
+    so that a vector env of a few dozen vehicles still uses every core. Results do not depend on it."""
+    if num_envs <= 1:
+        return 1
+    import numba  # the vector envs run numba's parallel kernel: already imported
+
+    threads = max(1, int(numba.get_num_threads()))
+    return min(L.BLOCK, -(-num_envs // threads))
 
 
 def _meta_row(offset: int, length: int, dt: float, timing: int, corridor: float, scenario: int,

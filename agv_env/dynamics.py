@@ -7,6 +7,7 @@ arrays-in, arrays-out and knows nothing of rewards or environments.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -29,6 +30,7 @@ __all__ = [
     "error_model",
     "expm",
     "lateral_stiffness_bound",
+    "motor_constants",
     "motor_state_space",
     "motor_transfer_function",
     "pack_params",
@@ -142,6 +144,10 @@ def pack_params(params: Sequence[VehicleParams], dt_sim: float) -> np.ndarray:
         out[k, L.P_DL], out[k, L.P_DJ] = dr.inductance, drive_inertia(p)
         out[k, L.P_SREAL] = _real_modes(st, st.inertia)
         out[k, L.P_DREAL] = _real_modes(dr, drive_inertia(p))
+        out[k, L.P_SMC:L.P_SMC + L.N_MC] = motor_constants(st.resistance, st.inductance, st.torque_constant,
+                                                           st.inertia, st.viscous_friction, dt_sim)
+        out[k, L.P_DMC:L.P_DMC + L.N_MC] = motor_constants(dr.resistance, dr.inductance, dr.torque_constant,
+                                                           drive_inertia(p), dr.viscous_friction, dt_sim)
         a, b, _ = motor_state_space(st, with_angle=True)
         steer_a.append(a)
         steer_b.append(b[:, None])
@@ -155,6 +161,54 @@ def pack_params(params: Sequence[VehicleParams], dt_sim: float) -> np.ndarray:
     out[:, L.P_DAD:L.P_DAD + 4] = ad.reshape(n, 4)
     out[:, L.P_DBD:L.P_DBD + 2] = bd[:, :, 0]
     out[:, L.P_DED:L.P_DED + 2] = bd[:, :, 1]
+    return out
+
+
+def motor_constants(resistance: float, inductance: float, kb: float, inertia: float, friction: float,
+                    h: float) -> list[float]:
+    """A motor's constants for the kernels (agv_env.layout ``MC_*``), for a physics step of ``h``
+    seconds.
+
+    Plain Python floats on purpose: each is the very IEEE operation the kernel's motor solution
+    (agv_env.actuators) used to repeat on every step, in the same order, so reading it from the
+    parameter row changes no bit of the result (tested against the compiled functions).
+    """
+    a11 = -resistance / inductance
+    a12 = -kb / inductance
+    a21 = kb / inertia
+    a22 = -friction / inertia
+    den = resistance * friction + kb * kb
+    s = 0.5 * (a11 + a22)
+    m11 = 0.5 * (a11 - a22)
+    d2 = m11 * m11 + a12 * a21
+    q = math.sqrt(abs(d2))
+    det = a11 * a22 - a12 * a21
+    k = friction / inertia
+    if d2 > 0.0:  # as actuators._free at tau = h
+        ep = math.exp((s + q) * h)
+        em = math.exp((s - q) * h)
+        c = 0.5 * (ep + em)
+        g = 0.5 * (ep - em) / q
+    elif d2 < 0.0:
+        es = math.exp(s * h)
+        c = es * math.cos(q * h)
+        g = es * math.sin(q * h) / q
+    else:
+        c = math.exp(s * h)
+        g = c * h
+    x = k * h  # as actuators._phi(k, h)
+    if abs(x) < 1e-4:
+        phi1, phi2 = h * (1.0 - 0.5 * x + x * x / 6.0), 0.5 * h * h * (1.0 - x / 3.0 + x * x / 12.0)
+    else:
+        e = math.expm1(-x)
+        phi1, phi2 = -e / k, (x + e) / (k * k)
+    real = d2 > 0.0
+    decay = 1.0 if real and s + q <= 0.0 else 0.0
+    out = [0.0] * L.N_MC
+    out[L.MC_A11], out[L.MC_A12], out[L.MC_A21], out[L.MC_A22], out[L.MC_DEN] = a11, a12, a21, a22, den
+    out[L.MC_S], out[L.MC_M11], out[L.MC_D2], out[L.MC_Q], out[L.MC_DET], out[L.MC_K] = s, m11, d2, q, det, k
+    out[L.MC_CH], out[L.MC_GH], out[L.MC_PHI1], out[L.MC_PHI2] = c, g, phi1, phi2
+    out[L.MC_INVQ], out[L.MC_DECAY] = (1.0 / q if real else 0.0), decay
     return out
 
 

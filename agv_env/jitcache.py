@@ -19,7 +19,8 @@ __all__ = ["KERNEL_SOURCES", "clear_stale", "sources_stamp"]
 
 #: the files of agv_env the compiled kernels are built from (the ahead-of-time module's stamp and
 #: the JIT cache's cover exactly these)
-KERNEL_SOURCES = ("_kernels.py", "actuators.py", "dynamics.py", "layout.py", "params.py", "roads.py", "validation.py")
+KERNEL_SOURCES = ("_kernels.py", "actuators.py", "dynamics.py", "layout.py", "params.py", "roads.py", "validation.py",
+                  "vecmath.py")
 STAMP_FILE = "kernel-sources.stamp"
 
 

@@ -38,7 +38,20 @@ P_INV_M, P_INV_IZ, P_INV_L = P_DB + 1, P_DB + 2, P_DB + 3  # 1/m, 1/Iz, 1/(lf + 
 P_SL, P_SJ, P_SB = P_INV_L + 1, P_INV_L + 2, P_INV_L + 3  # steering motor L [H], J [kg m^2], b [N m s/rad]
 P_DL, P_DJ = P_INV_L + 4, P_INV_L + 5  # drive motor L [H], J with the vehicle reflected [kg m^2]
 P_SREAL, P_DREAL = P_INV_L + 6, P_INV_L + 7  # 1 if the motor's (i, w) modes are real and distinct
-N_PARAMS = P_DREAL + 1
+# the motors' constants for the kernels, per motor (steering from P_SMC, drive from P_DMC), computed
+# once in dynamics.pack_params with the very operations the kernels would repeat on every step
+MC_A11, MC_A12, MC_A21, MC_A22 = 0, 1, 2, 3  # A over (i, w): -R/L, -kb/L, kb/J, -b/J [1/s, ...]
+MC_DEN = 4  # R b + kb^2: the steady state's denominator
+MC_S, MC_M11, MC_D2, MC_Q = 5, 6, 7, 8  # tr A / 2, (a11 - a22) / 2, m11^2 + a12 a21, sqrt|d2|
+MC_DET, MC_K = 9, 10  # det A, b / J [1/s]
+MC_CH, MC_GH = 11, 12  # e^{A h} = e^{s h} (c I + g (A - s I)) over one physics step h: c and g
+MC_PHI1, MC_PHI2 = 13, 14  # the current-driven phase's (1 - e^{-k h}) / k and (k h - 1 + e^{-k h}) / k^2
+MC_INVQ = 15  # 1 / q (real modes), for the cheap bound on the current over a step
+MC_DECAY = 16  # 1 if both modes are real and none grows: |i(t) - i_ss| <= |alpha| + |beta| on t >= 0
+N_MC = 17
+P_SMC = P_DREAL + 1
+P_DMC = P_SMC + N_MC
+N_PARAMS = P_DMC + N_MC
 
 # --- reference table R[k, :] on a uniform time grid --------------------------------------------
 R_X, R_Y, R_PSI, R_PSID, R_PSIDD, R_V, R_VD, R_KAPPA = 0, 1, 2, 3, 4, 5, 6, 7
@@ -129,7 +142,11 @@ C_LO = C_PREVIEW + N_PREVIEW
 C_HI = C_LO + N_OBS
 C_MAX_HEADING = C_HI + N_OBS  # loss of control beyond this |heading error| [rad] (inf: never)
 C_SLIP_TAN = C_MAX_HEADING + 1  # tan of the body slip angle limit [-] (inf: never)
-N_CONFIG = C_SLIP_TAN + 1
+C_LANES = C_SLIP_TAN + 1  # vehicles per block of the step, at most BLOCK [-] (a load balance, no result)
+N_CONFIG = C_LANES + 1
+# the step's largest block of vehicles: its body loop is the one the compiler vectorizes, and a
+# block's scratch (a few kB) stays in the L1 cache
+BLOCK = 64
 # the body slip angle atan(vy / vx) is only judged above this speed: near standstill it is not a
 # skid but the geometry of a slow turn (and undefined at vx = 0)
 SLIP_MIN_SPEED = 1.0  # [m/s]

@@ -120,6 +120,22 @@ def interleaved(runners: dict[str, Any], repeats: int) -> dict[str, float]:
     return {k: statistics.median(v) for k, v in rates.items()}
 
 
+def v020_kernel_vector(num_envs: int) -> Any:
+    """The same vector env stepped by the kernel of agv-env 0.2.0, before it was restructured for
+    speed (kept verbatim for the tests in ``tests/physics/kernels_v020``): the anchor of the
+    kernel's speed-up, measured in the same run."""
+    import importlib
+
+    root = str(Path(__file__).resolve().parents[1] / "tests" / "physics")
+    if root not in sys.path:
+        sys.path.insert(0, root)
+    ref = importlib.import_module("kernels_v020._kernels")
+    envs = gym.make_vec(ENV_ID, num_envs=num_envs)
+    core = envs.unwrapped.core
+    core.kernels = core.kernels._replace(step=ref.step_parallel, init=ref.init_rows)
+    return envs
+
+
 def cartpole_vector(num_envs: int) -> Any:
     from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
@@ -277,8 +293,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                           "lane": _Single(lane_keeping, max(50, args.single_steps // 20))}, reps)
     agv, pendulum, lane = single["agv"], single["pendulum"], single["lane"]
     vector = interleaved({"agv": _Vector(lambda: gym.make_vec(ENV_ID, num_envs=4096), args.vector_seconds),
+                          "v020": _Vector(lambda: v020_kernel_vector(4096), args.vector_seconds),
                           "cartpole": _Vector(lambda: cartpole_vector(4096), args.vector_seconds)}, reps)
-    vec, cart = vector["agv"], vector["cartpole"]
+    vec, cart, v020 = vector["agv"], vector["cartpole"], vector["v020"]
+    from kernel_pieces import kernel_pieces
+
+    pieces = kernel_pieces(repeats=1 if args.quick else 5, reps=2 if args.quick else 20)
     # every run spans a whole episode (2000 steps), so each includes its share of resets: all 4096
     # episodes end together, and a shorter run would leave that reset burst out of the median
     span = 3 if args.quick else 2001
@@ -301,6 +321,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
          "anchor_value": pendulum, "ratio": agv / pendulum, "target": ">= 1.5x", "met": agv / pendulum >= 1.5},
         {"figure": "4096-vector env-steps/s (gym.make_vec)", "value": vec, "anchor": "CartPoleVectorEnv 4096",
          "anchor_value": cart, "ratio": vec / cart, "target": ">= 0.1x", "met": vec / cart >= 0.1},
+        {"figure": "4096-vector env-steps/s, against CartPoleVectorEnv (issue #21's target)", "value": vec,
+         "anchor": "CartPoleVectorEnv 4096", "anchor_value": cart, "ratio": vec / cart, "target": ">= 0.25x",
+         "met": vec / cart >= 0.25},
+        {"figure": "4096-vector env-steps/s, this kernel against 0.2.0's", "value": vec,
+         "anchor": "the 0.2.0 kernel, same env and run", "anchor_value": v020, "ratio": vec / v020, "target": ">= 3x",
+         "met": vec / v020 >= 3},
         {"figure": "single env steps/s", "value": agv, "anchor": "highway-env lane-keeping-v0",
          "anchor_value": lane, "ratio": agv / lane, "target": ">= 5x", "met": agv / lane >= 5},
         {"figure": "4096-vector env-steps/s", "value": vec, "anchor": "highway-env lane-keeping-v0",
@@ -333,7 +359,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     result = {"machine": machine(), "args": {k: getattr(args, k) for k in Args.__dataclass_fields__},
               "figures": figures, "cold_start": cold, "cold_start_pendulum": cold_pendulum,
               "cold_start_jit": cold_jit, "memory": mem,
-              "memory_random_road": mem_road, "reset_cost": resets, "scaling": scaling}
+              "memory_random_road": mem_road, "reset_cost": resets, "scaling": scaling, "pieces": pieces}
     print(render_table(result))
     write_json_atomic(out / "bench_env.json", result)
     plot_scaling(scaling, out / "scaling.png")
@@ -364,6 +390,10 @@ def render_table(result: dict[str, Any]) -> str:
               f"cold start: whole process {result['cold_start']['process_wall_s']:.2f} s", "",
               "| num_envs | env-steps/s |", "|---|---|"]
     lines += [f"| {r['num_envs']} | {_fmt(r['env_steps_per_s'])} |" for r in result["scaling"]]
+    if "pieces" in result:
+        from kernel_pieces import render_pieces
+
+        lines += ["", render_pieces(result["pieces"])]
     return "\n".join(lines)
 
 

@@ -21,7 +21,8 @@ def test_bench_env_quick_writes_json_and_png(tmp_path: Path) -> None:
     assert "| figure | value | anchor" in res.stdout
     data = json.loads((tmp_path / "bench_env.json").read_text())
     names = [f["figure"] for f in data["figures"]]
-    assert len(names) == 11 and all(f["value"] > 0 for f in data["figures"])
+    assert len(names) == 13 and all(f["value"] > 0 for f in data["figures"])
+    assert data["pieces"]["body"] > 0 and "| body (RK4, vectorized) |" in res.stdout
     assert any("RandomRoad-v0" in n for n in names) and any("reset [steps]" in n for n in names)
     assert [r["num_envs"] for r in data["scaling"]] == [1, 16]
     assert data["cold_start_jit"]["kernels"] == "jit" and data["cold_start_jit"]["numba_imported"]

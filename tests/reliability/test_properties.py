@@ -17,6 +17,7 @@ from hypothesis import strategies as st  # noqa: E402
 
 import agv_env  # noqa: E402
 from agv_env import layout as L  # noqa: E402
+from agv_env.core import TERMINATION_REASONS  # noqa: E402
 from agv_env.params import VehicleParams  # noqa: E402
 
 SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow],
@@ -108,7 +109,7 @@ def test_valid_configurations_construct_and_step_with_invariants(cfg: dict[str, 
         _check_invariants(env, obs)
         assert type(reward) is float and math.isfinite(reward)
         if terminated:
-            assert info["termination"] in ("corridor", "non_finite")
+            assert info["termination"] in TERMINATION_REASONS
         if terminated or truncated:
             obs, _ = env.reset()
 
