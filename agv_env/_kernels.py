@@ -748,7 +748,20 @@ def build_road(u, args, duration, out):  # type: ignore[no-untyped-def]
             v[j] = min(v[j], math.sqrt(v[j - 1] * v[j - 1] + along))
         for j in range(n - 2, -1, -1):  # brake at most a_long
             v[j] = min(v[j], math.sqrt(v[j + 1] * v[j + 1] + along))
-    # pose by integrating the curvature (midpoint heading), time by integrating 1/v
+    # pose by integrating the curvature (midpoint heading), time by integrating 1/v: the headings
+    # first (a running sum), then the sines and cosines of the midpoints in one vectorized loop
+    # (the library's, one point at a time, were most of a road's cost), then the positions
+    heading = np.empty(n)
+    mid = np.empty(n)
+    heading[0] = 0.0
+    for j in range(n - 1):
+        dpsi = 0.5 * (kap[j] + kap[j + 1]) * R.DS_FINE
+        mid[j] = heading[j] + 0.5 * dpsi
+        heading[j + 1] = heading[j] + dpsi
+    smid = np.empty(n)
+    cmid = np.empty(n)
+    for j in range(n - 1):
+        smid[j], cmid[j] = VM.sincos(mid[j])
     kk = out.shape[0]
     x = 0.0
     y = 0.0
@@ -756,11 +769,9 @@ def build_road(u, args, duration, out):  # type: ignore[no-untyped-def]
     t = 0.0
     row = 0
     for j in range(n - 1):
-        dpsi = 0.5 * (kap[j] + kap[j + 1]) * R.DS_FINE
-        pm = psi + 0.5 * dpsi
-        x1 = x + R.DS_FINE * math.cos(pm)
-        y1 = y + R.DS_FINE * math.sin(pm)
-        psi1 = psi + dpsi
+        x1 = x + R.DS_FINE * cmid[j]
+        y1 = y + R.DS_FINE * smid[j]
+        psi1 = heading[j + 1]
         t1 = t + 2.0 * R.DS_FINE / (v[j] + v[j + 1])
         while row < kk and row * R.DT_ROAD <= t1:  # resample onto the time grid
             w = (row * R.DT_ROAD - t) / (t1 - t)

@@ -18,6 +18,7 @@ actions, in ns per env-step per core (one numba thread; one env-step = two physi
 
 from __future__ import annotations
 
+import gc
 import time
 from typing import Any
 
@@ -154,6 +155,7 @@ def kernel_pieces(num_envs: int = 4096, repeats: int = 5, reps: int = 20) -> dic
 
         core.step = timed_step  # type: ignore[method-assign]
         runs = []
+        gc.collect()  # the garbage of the compilations above would be collected inside the timing
         for _ in range(repeats):
             kernel_time[0] = 0.0
             runs.append((_timed(lambda r: [envs.step(actions[k % 8]) for k in range(r)], 5 * reps), kernel_time[0]))

@@ -127,3 +127,25 @@ def test_motor_constants_are_what_the_kernel_computed_on_every_step() -> None:
             assert (c[L.MC_PHI1], c[L.MC_PHI2]) == A._phi(c[L.MC_K], h)
             assert c[L.MC_A11] == -r / ind and c[L.MC_DEN] == r * b + kb * kb
             assert c[L.MC_DECAY] == (1.0 if d2 > 0 and s + q <= 0 else 0.0)
+
+
+def test_road_builder_agrees_with_the_v020_one() -> None:
+    """The procedural road builder (its midpoint headings' sines and cosines now vectorized with
+    agv_env.vecmath) against 0.2.0's, over 300 roads of the default generator and of the bench's
+    held-aside one (speed following the curvature)."""
+    from agv_env.roads import N_DRAWS
+
+    rng = np.random.default_rng(0)
+    from train.bench import HELD_OUT_ROAD
+
+    for options in ({}, HELD_OUT_ROAD):
+        envs = gym.make_vec("agv_env/RandomRoad-v0", num_envs=2, **options)
+        envs.reset(seed=0)
+        core = envs.unwrapped.core
+        new, ref = core.table(0).copy(), core.table(0).copy()
+        for _ in range(150):
+            u = rng.random(N_DRAWS)
+            assert K.build_road(u, core.road_args, core.duration, new) == REFERENCE.build_road(
+                u, core.road_args, core.duration, ref)
+            scale = np.maximum(np.abs(ref).max(axis=0), 1.0)
+            assert float((np.abs(new - ref) / scale).max()) <= TOL

@@ -79,9 +79,12 @@ def test_body_loop_is_vectorized() -> None:
 
     from agv_env import _kernels as K
 
-    body = njit(error_model="numpy")(K.body_block.py_func)  # uncached: the assembly is inspectable
+    @njit(error_model="numpy")  # uncached, so the assembly is inspectable: the full block's loop only
+    def body(src, dst):  # type: ignore[no-untyped-def]
+        K._rk4_lanes(0, False, src, dst, 0, K.BLOCK, 0.005)
+
     src = np.zeros(K.BODY_ROWS * K.BLOCK)
-    body(0, src, np.zeros_like(src), K.BLOCK, 0.005)
+    body(src, np.zeros_like(src))
     asm = "\n".join(body.inspect_asm().values())
     packed = re.findall(r"\b(?:v?(?:mul|add|sub|div|fmadd\w*))pd\s+%[xyz]mm", asm)
     assert len(packed) > 100, f"{len(packed)} packed double operations"
