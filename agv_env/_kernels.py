@@ -146,9 +146,8 @@ INV_TWO_PI = 1.0 / TWO_PI
 _jit = njit(cache=True, nogil=True, error_model="numpy")
 _inline = njit(inline="always", cache=True, nogil=True, error_model="numpy")
 
-# the scratch of a block of at most BLOCK vehicles (agv_env.layout): BODY_ROWS rows of BLOCK lanes
-# rows of a block's scratch: the body states, the actuator outputs at both ends of a physics
-# step, and the body's constants
+# a block's scratch (at most BLOCK vehicles, agv_env.layout): rows of BLOCK lanes each, for the body
+# states, the actuator outputs at both ends of a physics step and the body's constants
 B_X, B_Y, B_PSI, B_VY, B_R = 0, 1, 2, 3, 4
 B_D0, B_D1, B_V0, B_V1 = 5, 6, 7, 8
 B_LF, B_LR, B_CF2, B_NCR2, B_FZF, B_FZR, B_INV_M, B_INV_IZ, B_INV_L = 9, 10, 11, 12, 13, 14, 15, 16, 17
