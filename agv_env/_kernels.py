@@ -207,30 +207,30 @@ def _derivatives(tyre, blend, lf, lr, cf2, ncr2, fzf, fzr, inv_m, inv_iz, inv_l,
 
 
 @_inline
-def _put_body_constants(P, i, src, j):  # type: ignore[no-untyped-def]
-    """Vehicle i's constants of :func:`_derivatives` into lane j of a block's scratch (the
-    products the per-call form computed on every call, in the same order: the same bits)."""
+def body_constants(P, i):  # type: ignore[no-untyped-def]
+    """Vehicle i's constants of :func:`_derivatives`, in its argument order (the products its
+    per-call form computed on every call, in the same order: the same bits)."""
     fz = P[i, P_MU] * P[i, P_M] * GRAVITY * P[i, P_INV_L]
-    src[B_LF * BLOCK + j] = P[i, P_LF]
-    src[B_LR * BLOCK + j] = P[i, P_LR]
-    src[B_CF2 * BLOCK + j] = 2.0 * P[i, P_CF]
-    src[B_NCR2 * BLOCK + j] = -2.0 * P[i, P_CR]
-    src[B_FZF * BLOCK + j] = fz * P[i, P_LR]
-    src[B_FZR * BLOCK + j] = fz * P[i, P_LF]
-    src[B_INV_M * BLOCK + j] = P[i, P_INV_M]
-    src[B_INV_IZ * BLOCK + j] = P[i, P_INV_IZ]
-    src[B_INV_L * BLOCK + j] = P[i, P_INV_L]
+    return (P[i, P_LF], P[i, P_LR], 2.0 * P[i, P_CF], -2.0 * P[i, P_CR], fz * P[i, P_LR], fz * P[i, P_LF],
+            P[i, P_INV_M], P[i, P_INV_IZ], P[i, P_INV_L])
+
+
+@_inline
+def put_body_constants(P, i, src, j):  # type: ignore[no-untyped-def]
+    """:func:`body_constants` of vehicle i into lane j of a block's scratch."""
+    lf, lr, cf2, ncr2, fzf, fzr, inv_m, inv_iz, inv_l = body_constants(P, i)
+    src[B_LF * BLOCK + j], src[B_LR * BLOCK + j] = lf, lr
+    src[B_CF2 * BLOCK + j], src[B_NCR2 * BLOCK + j] = cf2, ncr2
+    src[B_FZF * BLOCK + j], src[B_FZR * BLOCK + j] = fzf, fzr
+    src[B_INV_M * BLOCK + j], src[B_INV_IZ * BLOCK + j], src[B_INV_L * BLOCK + j] = inv_m, inv_iz, inv_l
 
 
 @_jit
 def body_derivatives(p, tyre, psi, vy, r, delta, vx):  # type: ignore[no-untyped-def]
     """:func:`_derivatives` of the vehicle whose parameter row (agv_env.layout ``P_*``) is ``p``,
     at any speed."""
-    c = np.zeros(BODY_ROWS * BLOCK)
-    _put_body_constants(p.reshape(1, -1), 0, c, 0)
-    return _derivatives(tyre, True, c[B_LF * BLOCK], c[B_LR * BLOCK], c[B_CF2 * BLOCK], c[B_NCR2 * BLOCK],
-                        c[B_FZF * BLOCK], c[B_FZR * BLOCK], c[B_INV_M * BLOCK], c[B_INV_IZ * BLOCK],
-                        c[B_INV_L * BLOCK], psi, vy, r, delta, vx)
+    lf, lr, cf2, ncr2, fzf, fzr, inv_m, inv_iz, inv_l = body_constants(p.reshape(1, -1), 0)
+    return _derivatives(tyre, True, lf, lr, cf2, ncr2, fzf, fzr, inv_m, inv_iz, inv_l, psi, vy, r, delta, vx)
 
 
 @_inline
@@ -519,7 +519,7 @@ def advance_block(S, P, cfg, action, skip, lo, m, src, dst):  # type: ignore[no-
     dt = cfg[C_DTSIM]
     for j in range(m):
         i = lo + j
-        _put_body_constants(P, i, src, j)
+        put_body_constants(P, i, src, j)
         src[B_X * BLOCK + j], src[B_Y * BLOCK + j], src[B_PSI * BLOCK + j] = S[i, S_X], S[i, S_Y], S[i, S_PSI]
         src[B_VY * BLOCK + j], src[B_R * BLOCK + j] = S[i, S_VY], S[i, S_R]
         if skip[i]:

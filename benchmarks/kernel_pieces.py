@@ -43,7 +43,7 @@ def _jit_pieces() -> dict[str, Any]:
             for lo in range(0, S.shape[0] - K.BLOCK + 1, K.BLOCK):
                 for j in range(K.BLOCK):
                     i = lo + j
-                    K._put_body_constants(P, i, src, j)
+                    K.put_body_constants(P, i, src, j)
                     src[K.B_X * K.BLOCK + j], src[K.B_Y * K.BLOCK + j] = S[i, L.S_X], S[i, L.S_Y]
                     src[K.B_PSI * K.BLOCK + j], src[K.B_VY * K.BLOCK + j] = S[i, L.S_PSI], S[i, L.S_VY]
                     src[K.B_R * K.BLOCK + j] = S[i, L.S_R]
