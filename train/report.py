@@ -68,7 +68,7 @@ def learned_goals(rows: list[dict[str, Any]], mode: str = "voltage") -> list[dic
     within :data:`GOAL_RATIO` of the best scripted controller's (the lowest IQM there, all
     parameter sets); its mean steering total variation over all its episodes within
     :data:`GOAL_TV_RATIO` of STSMC ``default``'s (so the gain does not come from bang-bang
-    steering)."""
+    steering). Without STSMC ``default`` in the rows, ``tv_ratio`` and ``meets_goal`` are None."""
     mrows = [r for r in rows if r["mode"] == mode]
     scripted = sorted({r["controller"] for r in mrows if r.get("train_seed") is None})
     best: dict[str, tuple[str, float]] = {}
@@ -82,7 +82,7 @@ def learned_goals(rows: list[dict[str, Any]], mode: str = "voltage") -> list[dic
     if not best:  # none of the named scenarios ran (e.g. only highway-env ids): no goal to judge
         return []
     ref = [r["steer_tv"] for r in mrows if r["controller"] == "stsmc-default"]
-    ref_tv = float(np.mean(ref)) if ref else math.nan
+    ref_tv = float(np.mean(ref)) if ref else math.nan  # not run: the TV goal cannot be judged
     out = []
     for c in dict.fromkeys(r["controller"] for r in mrows if r.get("train_seed") is not None):
         for seed in sorted({r["train_seed"] for r in mrows if r["controller"] == c}):
@@ -92,11 +92,11 @@ def learned_goals(rows: list[dict[str, Any]], mode: str = "voltage") -> list[dic
             tv = float(np.mean([r["steer_tv"] for r in mine]))
             entry = {"controller": c, "train_seed": int(seed), "episodes": len(mine),
                      "kept": int(sum(r["success"] for r in mine)), "ratio_to_best": ratios,
-                     "steer_tv": tv, "tv_ratio": tv / ref_tv if ref_tv > 0 else math.nan,
+                     "steer_tv": tv, "tv_ratio": tv / ref_tv if ref_tv > 0 else None,
                      "best_scripted": {s: b[0] for s, b in best.items()}}
-            entry["meets_goal"] = bool(entry["kept"] == entry["episodes"] and ratios
-                                       and all(v <= GOAL_RATIO for v in ratios.values())
-                                       and entry["tv_ratio"] <= GOAL_TV_RATIO)
+            entry["meets_goal"] = None if entry["tv_ratio"] is None else bool(
+                entry["kept"] == entry["episodes"] and ratios and all(v <= GOAL_RATIO for v in ratios.values())
+                and entry["tv_ratio"] <= GOAL_TV_RATIO)
             out.append(entry)
     return out
 
@@ -112,8 +112,12 @@ def goal_table(goals: list[dict[str, Any]]) -> str:
              "|---|---|---|" + "---|" * len(scen) + "---|---|"]
     for g in goals:
         cells = [f"{g['ratio_to_best'][s]:.2f}x" for s in scen]
+        if g["tv_ratio"] is None:
+            tv, verdict = "n/a", "n/a (stsmc-default did not run)"
+        else:
+            tv, verdict = f"{g['tv_ratio']:.2f}x", "met" if g["meets_goal"] else "missed"
         lines.append(f"| {g['controller']} | {g['train_seed']} | {g['kept']}/{g['episodes']} | " + " | ".join(cells)
-                     + f" | {g['tv_ratio']:.2f}x | {'met' if g['meets_goal'] else 'missed'} |")
+                     + f" | {tv} | {verdict} |")
     return "\n".join(lines)
 
 

@@ -13,7 +13,7 @@ import pytest
 
 from train.bench import SCENARIOS, BenchArgs, bench, quick
 from train.cli import main
-from train.registry import DEFAULT_CONTROLLERS, LEARNED, learned_seeds
+from train.registry import LEARNED, learned_seeds
 from train.stats import improvement, iqm_ci
 
 
@@ -60,7 +60,10 @@ def test_iqm_and_confidence_interval_on_hand_checked_cases() -> None:
 @pytest.mark.slow
 def test_bench_quick_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "bench"
-    args = quick(BenchArgs(out=str(out), progress=False))
+    # the reference, STSMC default (the learned goal's steering yardstick), a path-tracking
+    # baseline and every learned algorithm (the whole default list is make bench's: 2 minutes here)
+    args = quick(BenchArgs(out=str(out), controllers=("stsmc-pso", "stsmc-default", "lqr", *LEARNED),
+                           progress=False))
     results = bench(args, masses=(0.8, 1.3), stiffness=(0.6, 1.0))
     files = {p.name for p in out.iterdir()}
     assert {"results.json", "results.csv", "report.md", "timeseries_sine_heading.png",
@@ -69,8 +72,8 @@ def test_bench_quick_end_to_end(tmp_path: Path) -> None:
     rows = list(csv.DictReader((out / "results.csv").open()))
     # a learned controller runs once per shipped training seed; one with none shipped is skipped, saying so
     seeds = {c: learned_seeds(c, "voltage") for c in LEARNED}
-    ran = [c for c in DEFAULT_CONTROLLERS if c not in LEARNED or seeds[c]]
-    for c in set(DEFAULT_CONTROLLERS) - set(ran):
+    ran = [c for c in args.controllers if c not in LEARNED or seeds[c]]
+    for c in set(args.controllers) - set(ran):
         assert any(n.startswith(f"{c} (voltage) skipped: no shipped {c} policy") for n in results["notes"])
     per = {c: len(seeds[c]) if c in LEARNED else 1 for c in ran}
     assert len(rows) == sum(per.values()) * len(SCENARIOS) * 3 * 3 == results["episodes"]

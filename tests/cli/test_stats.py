@@ -242,6 +242,12 @@ def test_each_training_seed_is_judged_against_the_goal_and_the_spread_table_name
     assert goals[1]["ratio_to_best"]["circle"] == pytest.approx(1.6)
     assert goals[2]["tv_ratio"] == pytest.approx(110.0 / 50.0)
     assert goals[3]["kept"] == goals[3]["episodes"] - 1
+    # without STSMC default in the run the TV goal cannot be judged: said so, never NaN
+    from train.report import goal_table
+
+    unjudged = learned_goals([r for r in rows if r["controller"] != "stsmc-default"])
+    assert all(g["tv_ratio"] is None and g["meets_goal"] is None for g in unjudged)
+    assert "| n/a | n/a (stsmc-default did not run) |" in goal_table(unjudged)
     table = seed_table(rows, "voltage", seen={"constant_heading"})
     assert "| ppo | circle | unseen | 4 | 0.100 (s2) | 0.100 (s3) | 0.160 (s1) | 4/4 |" in table
     assert "| ppo | constant_heading | seen |" in table
