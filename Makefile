@@ -4,7 +4,8 @@
 #                 same on the highway-env ids into benchmarks/results/bench_highway/, and
 #                 agv reproduce (the thesis's tables) into benchmarks/results/reproduce/; then
 #                 their tables and plots into docs/results/ and README's headline table
-#   make test   - everything: ruff, mypy, the docs build (strict) and the whole pytest suite
+#   make test   - everything: ruff, mypy, the docs build (strict), the whole pytest suite, and the
+#                 RLlib test in an environment of its own (.venv-rllib: RLlib pins its Gymnasium)
 # and: make test-fast (unit tests only), make perf (the speed benchmarks, published into
 # docs/results/perf/), make docs (the site into site/), make reproduce (the thesis's tables)
 PY ?= python3
@@ -12,7 +13,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: bench perf reproduce test test-fast lint docs install aot clean
+.PHONY: bench perf reproduce test test-fast test-rllib lint docs install aot clean
 
 $(STAMP): pyproject.toml setup.py Makefile
 	$(PY) -m venv $(VENV)
@@ -23,6 +24,17 @@ $(STAMP): pyproject.toml setup.py Makefile
 	touch $(STAMP)
 
 install: $(STAMP)
+
+# RLlib pins its own Gymnasium (ray 2.61: gymnasium 1.2.2), so it gets an environment of its own
+RLLIB_VENV ?= .venv-rllib
+RLLIB_STAMP := $(RLLIB_VENV)/.installed
+
+$(RLLIB_STAMP): pyproject.toml setup.py Makefile
+	$(PY) -m venv $(RLLIB_VENV)
+	$(RLLIB_VENV)/bin/pip install -q --upgrade pip
+	$(RLLIB_VENV)/bin/pip install -q torch==2.13.0
+	$(RLLIB_VENV)/bin/pip install -q -e ".[rllib]" "pytest>=8"
+	touch $(RLLIB_STAMP)
 
 # the ahead-of-time kernels (agv_env/_backend.py): built at install, rebuilt here after a kernel edit
 aot: $(STAMP)
@@ -61,12 +73,16 @@ lint: $(STAMP)
 docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir site
 
-test: $(STAMP) aot lint docs
+test: $(STAMP) aot lint docs test-rllib
 	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -q
+
+# the RLlib helper (agv_env/rllib.py) and a short RLlib PPO run, in the RLlib environment
+test-rllib: $(RLLIB_STAMP) aot
+	AGV_ENV_REQUIRE_RLLIB=1 $(RLLIB_VENV)/bin/python -m pytest -q tests/cli/test_rllib.py
 
 # the inner loop: unit tests only (no training runs, kill tests or end-to-end benchmark runs)
 test-fast: $(STAMP) aot
 	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -q -m "not slow"
 
 clean:
-	rm -rf $(VENV) build site *.egg-info agv_env/_aot.*.so
+	rm -rf $(VENV) $(RLLIB_VENV) build site *.egg-info agv_env/_aot.*.so
