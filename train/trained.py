@@ -19,7 +19,7 @@ from agv_env.validation import choice
 
 __all__ = ["ALGORITHMS", "POLICIES_DIR", "SHIPPED_ALGOS", "SHIPPED_FILES", "TrainedPolicy", "default_policy_modes",
            "export_policy", "load_default_policies", "load_default_policy", "load_policy", "policy_dir",
-           "run_args", "saved_algorithm", "shipped_seeds", "training_scenarios"]
+           "run_args", "saved_algorithm", "shipped_seeds", "strip_optimizer_state", "training_scenarios"]
 
 
 class TrainedPolicy:
@@ -199,7 +199,11 @@ def training_scenarios(policy_folder: str | Path) -> tuple[str, ...]:
 
 def export_policy(run_dir: str | Path, dest: str | Path) -> Path:
     """Copy a finished run's :data:`SHIPPED_FILES` into ``dest`` (each atomically), e.g.
-    ``train/policies/ppo/voltage/s3`` to ship it as training seed 3 of its recipe."""
+    ``train/policies/ppo/voltage/s3`` to ship it as training seed 3 of its recipe.
+
+    ``model.zip`` is copied without its optimizers' moments (:func:`strip_optimizer_state`):
+    they are half of a SAC or TD3 model's size and no use for acting; the weights are unchanged,
+    and a run resumes from its own checkpoints, not from an exported policy."""
     src, out = Path(run_dir), Path(dest)
     missing = [f for f in SHIPPED_FILES if not (src / f).is_file()]
     if missing:
@@ -207,5 +211,28 @@ def export_policy(run_dir: str | Path, dest: str | Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     for name in SHIPPED_FILES:
         with atomic_path(out / name) as tmp:
-            shutil.copyfile(src / name, tmp)
+            if name == "model.zip":
+                strip_optimizer_state(src / name, tmp)
+            else:
+                shutil.copyfile(src / name, tmp)
     return out
+
+
+def strip_optimizer_state(src: str | Path, dest: str | Path) -> None:
+    """Write the SB3 model zip ``src`` to ``dest`` with every optimizer's per-parameter state
+    (Adam's moments and step counts) emptied; every other member is copied byte for byte. SB3
+    loads the result as it loads the original (the optimizers start afresh if trained on)."""
+    import io
+    import zipfile
+
+    import torch
+
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item)
+            if item.filename.endswith("optimizer.pth"):
+                state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+                buf = io.BytesIO()
+                torch.save({"state": {}, "param_groups": state["param_groups"]}, buf)
+                data = buf.getvalue()
+            zout.writestr(item, data)

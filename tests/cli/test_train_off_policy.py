@@ -64,12 +64,43 @@ def _final_state(run: Path, algo: str) -> dict[str, object]:
 
 
 @pytest.fixture(scope="module")
-def uninterrupted(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, object]]:
-    out = {}
-    for algo in ALGOS:
-        tmp = tmp_path_factory.mktemp(f"uninterrupted-{algo}")
-        out[algo] = _final_state(_train(tmp, algo), algo)
-    return out
+def uninterrupted_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    return {algo: _train(tmp_path_factory.mktemp(f"uninterrupted-{algo}"), algo) for algo in ALGOS}
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(uninterrupted_runs: dict[str, Path]) -> dict[str, dict[str, object]]:
+    return {algo: _final_state(run, algo) for algo, run in uninterrupted_runs.items()}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ALGOS)
+def test_export_drops_the_optimizer_moments_and_keeps_the_policy(tmp_path: Path, algo: str,
+                                                                uninterrupted_runs: dict[str, Path]) -> None:
+    """What ships is half a SAC / TD3 model zip (256 x 256 nets: 1.5 of 3.2 MB) and acts the same."""
+    import zipfile
+
+    import torch
+
+    from train.learn import algorithm_class
+    from train.trained import export_policy, load_policy
+
+    run = uninterrupted_runs[algo]
+    shipped = export_policy(run, tmp_path / "shipped")
+    full, small = zipfile.ZipFile(run / "model.zip"), zipfile.ZipFile(shipped / "model.zip")
+    assert full.namelist() == small.namelist()
+    for name in full.namelist():
+        if name.endswith("optimizer.pth"):
+            state = torch.load(small.open(name), weights_only=True)
+            assert state["state"] == {} and torch.load(full.open(name), weights_only=True)["state"]
+        else:
+            assert small.read(name) == full.read(name), name
+    assert (shipped / "model.zip").stat().st_size < 0.8 * (run / "model.zip").stat().st_size
+    a = algorithm_class(algo).load(run / "model.zip", device="cpu")
+    b = algorithm_class(algo).load(shipped / "model.zip", device="cpu")
+    obs = np.random.default_rng(0).normal(size=(64, 19)).astype(np.float32)
+    np.testing.assert_array_equal(a.predict(obs, deterministic=True)[0], b.predict(obs, deterministic=True)[0])
+    np.testing.assert_array_equal(load_policy(run).predict(obs)[0], load_policy(shipped).predict(obs)[0])
 
 
 @pytest.mark.slow
