@@ -66,19 +66,16 @@ def register_rllib_envs(env_ids: Iterable[str] | None = None) -> list[str]:
     from importlib.util import find_spec
 
     from agv_env.registration import ENV_IDS, HIGHWAY_IDS
+    from agv_env.validation import choice
 
     try:
         from ray.tune.registry import register_env
     except ImportError as exc:
         raise ImportError('agv_env.rllib needs Ray\'s RLlib: pip install "agv-env[rllib]"') from exc
-    valid = [*ENV_IDS, *HIGHWAY_IDS]
     if env_ids is None:
         ids = list(ENV_IDS) + (list(HIGHWAY_IDS) if find_spec("highway_env") is not None else [])
     else:
-        ids = list(env_ids)
-        unknown = [i for i in ids if i not in valid]
-        if unknown:
-            raise ValueError(f"not an agv_env id: {', '.join(map(repr, unknown))}; valid: {', '.join(valid)}")
+        ids = [choice("agv_env id", i, [*ENV_IDS, *HIGHWAY_IDS]) for i in env_ids]  # all checked first
     for env_id in ids:
         register_env(env_id, EnvCreator(env_id))
     return ids

@@ -20,7 +20,7 @@ from agv_env.rllib import EnvCreator, register_rllib_envs
 
 
 def test_register_rejects_an_unknown_id() -> None:
-    with pytest.raises(ValueError, match=r"not an agv_env id: 'agv_env/Nope-v0'; valid: agv_env/Tracking-v0"):
+    with pytest.raises(ValueError, match=r"unknown agv_env id 'agv_env/Nope-v0'; valid choices: agv_env/Tracking-v0"):
         register_rllib_envs(["agv_env/Nope-v0"])
 
 
@@ -51,6 +51,7 @@ def test_rllib_ppo_trains_on_an_agv_id() -> None:
 
     register_rllib_envs(["agv_env/RandomRoad-v0"])
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    algo = None
     try:
         config = (
             PPOConfig()
@@ -74,6 +75,7 @@ def test_rllib_ppo_trains_on_an_agv_id() -> None:
         assert any(not torch.equal(a, b) for a, b in zip(before, after, strict=True))
         obs_space = algo.env_runner.env.single_observation_space
         assert obs_space.shape == (19,)
-        algo.stop()
     finally:
+        if algo is not None:
+            algo.stop()
         ray.shutdown()
