@@ -268,6 +268,34 @@ def test_every_algorithm_and_mode_ships_every_seed_of_one_recipe() -> None:
             assert list(seeds) == list(range(len(seeds))) and all(r == recipes[0] for r in recipes), (algo, mode)
 
 
+def test_each_shipped_policy_is_the_recipe_its_command_names_in_the_repo() -> None:
+    """A recorded command re-run from a clone trains the same recipe: it names a config file of
+    ``train/configs/`` whose fields (with the command's flags, or for an ``agv sweep`` trial its
+    algorithm and seed) are the recorded arguments."""
+    import dataclasses
+    import shlex
+
+    from train.cli import build_parser
+    from train.learn import TrainArgs, args_from_namespace
+
+    for algo, mode, seed in _shipped():
+        record = json.loads((ROOT / "train" / "policies" / algo / mode / f"s{seed}" / "training.json").read_text())
+        argv = shlex.split(record["command"])
+        assert argv[0] == "agv" and argv[1] in ("train", "sweep"), record["command"]
+        config = argv[argv.index("--config") + 1]
+        assert config.startswith("train/configs/") and (ROOT / config).is_file(), (algo, mode, seed, config)
+        if argv[1] == "train":
+            argv[argv.index("--config") + 1] = str(ROOT / config)
+            args = args_from_namespace(build_parser().parse_args(argv[1:]))
+        else:  # a sweep trial: the config's fields with the trial's algorithm and seed
+            assert algo in argv[argv.index("--algos") + 1:] and str(seed) in argv[argv.index("--seeds") + 1:]
+            args = TrainArgs(**{**json.loads((ROOT / config).read_text()), "algo": algo, "seed": seed})
+        assert args.seed == seed
+        drop = ("seed", "out")
+        assert ({k: v for k, v in dataclasses.asdict(args).items() if k not in drop}
+                == {k: v for k, v in record["args"].items() if k not in drop}), (algo, mode, seed)
+
+
 @pytest.mark.parametrize(("algo", "mode", "seed"), _shipped())
 def test_default_policy_loads_offline_and_predicts_like_sb3(algo: str, mode: str, seed: int) -> None:
     import pickle
@@ -280,7 +308,7 @@ def test_default_policy_loads_offline_and_predicts_like_sb3(algo: str, mode: str
     assert policy.action_mode == mode
     folder = policy_dir(algo, mode, seed)
     record = json.loads((folder / "training.json").read_text())
-    assert record["command"].startswith("agv train") and record["seed"] == seed
+    assert record["command"].split()[:2] in (["agv", "train"], ["agv", "sweep"]) and record["seed"] == seed
     assert "random_road" in record["args"]["scenario"] and len(record["args"]["scenario"]) > 1
     assert record["args"]["randomize"] and record["args"]["action_mode"] == mode
     assert (folder / "curve.png").read_bytes()[:4] == b"\x89PNG"
