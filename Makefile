@@ -1,7 +1,8 @@
 # Two entry points that do all set-up on a fresh machine:
 #   make bench  - the main job: agv bench (every controller, PPO included, on every scenario) on
 #                 shipped defaults, into benchmarks/results/bench/ (replaced on each run), the
-#                 same on the highway-env ids into benchmarks/results/bench_highway/, and
+#                 same on the highway-env ids into benchmarks/results/bench_highway/ and in
+#                 setpoint mode into benchmarks/results/bench_setpoint/, and
 #                 agv reproduce (the thesis's tables) into benchmarks/results/reproduce/; then
 #                 their tables and plots into docs/results/ and README's headline table
 #   make test   - everything: ruff, mypy, the docs build (strict), the whole pytest suite, and the
@@ -42,14 +43,20 @@ aot: $(STAMP)
 
 HIGHWAY_IDS := agv_env/Highway-v0 agv_env/Racetrack-v0 agv_env/HighwayLaneKeeping-v0
 # on the highway-env roads (whose traffic costs most of the run): every law's presets but the
-# path-tracking baselines' tuned ones, so that make bench stays near 9 minutes
+# path-tracking baselines' tuned ones, and every learned algorithm (all its shipped seeds)
 HIGHWAY_CONTROLLERS := stsmc-ga stsmc-pso fopid-ga fopid-pso pid-ga pid-pso stsmc-default fopid-default \
-	pid-default pure-pursuit stanley lqr mpc ppo
+	pid-default pure-pursuit stanley lqr mpc ppo sac td3
+
+# in setpoint mode (the servo between the controller and the motors): the anchors and the PPO
+# setpoint seeds, whose steering total variation against STSMC default's is their chattering
+SETPOINT_CONTROLLERS := stsmc-pso stsmc-default pid-pso lqr mpc ppo
 
 bench: $(STAMP) aot
 	$(BIN)/agv bench --out benchmarks/results/bench --force
 	$(BIN)/agv bench --scenarios $(HIGHWAY_IDS) --controllers $(HIGHWAY_CONTROLLERS) --no-heatmap \
 		--out benchmarks/results/bench_highway --force
+	$(BIN)/agv bench --modes setpoint --controllers $(SETPOINT_CONTROLLERS) --no-heatmap \
+		--out benchmarks/results/bench_setpoint --force
 	$(BIN)/agv reproduce --out benchmarks/results/reproduce --force --quiet
 	$(BIN)/python benchmarks/publish.py bench
 

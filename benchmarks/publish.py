@@ -35,6 +35,7 @@ START, END = "<!-- bench:start -->", "<!-- bench:end -->"
 #: the bench outputs the docs show, per run folder (globs)
 BENCH_FILES = {"bench": ("summary.md", "report.md", "learned.md", "*.png"),
                "bench_highway": ("summary.md", "report.md", "*.png"),
+               "bench_setpoint": ("summary.md", "report.md", "learned.md"),
                "reproduce": ("reproduction.md", "*.png")}
 PERF_FILES = ("bench_env.json", "bench_tuning.json", "bench_train.json", "bench_highway.json", "controllers.md")
 
@@ -98,7 +99,8 @@ def update_readme(table: str, readme: Path = README) -> None:
 def publish_bench() -> list[Path]:
     folders = {name: RESULTS / name for name in BENCH_FILES}
     _require([folders["bench"] / "summary.md", folders["bench"] / "results.json",
-              folders["bench_highway"] / "summary.md", folders["reproduce"] / "reproduction.md"])
+              folders["bench_highway"] / "summary.md", folders["bench_setpoint"] / "learned.md",
+              folders["reproduce"] / "reproduction.md"])
     written = []
     for name, patterns in BENCH_FILES.items():
         copied = [src for pattern in patterns for src in sorted(folders[name].glob(pattern))]
