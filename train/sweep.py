@@ -208,6 +208,12 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--resume", action="store_true", help="continue the sweep in --out after an interruption")
 
 
+def args_from_namespace(ns: argparse.Namespace) -> SweepArgs:
+    """The SweepArgs of a parsed ``agv sweep`` command line."""
+    return SweepArgs(algos=ns.algos, seeds=ns.seeds, config=ns.config, grid=ns.grid, out=ns.out, address=ns.address,
+                     cpus_per_trial=ns.cpus_per_trial)
+
+
 def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     import shlex
 
@@ -217,8 +223,7 @@ def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     except ImportError:
         print("agv sweep: error: Ray Tune is not installed: pip install 'agv-env[sweep]'", file=sys.stderr)
         return 2
-    args = SweepArgs(algos=ns.algos, seeds=ns.seeds, config=ns.config, grid=ns.grid, out=ns.out, address=ns.address,
-                     cpus_per_trial=ns.cpus_per_trial)
+    args = args_from_namespace(ns)
     try:
         summary = sweep(args, resume=ns.resume, command=command)
     except ValueError as exc:

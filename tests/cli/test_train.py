@@ -275,6 +275,7 @@ def test_each_shipped_policy_is_the_recipe_its_command_names_in_the_repo() -> No
     import dataclasses
     import shlex
 
+    from train import sweep
     from train.cli import build_parser
     from train.learn import TrainArgs, args_from_namespace
 
@@ -284,12 +285,14 @@ def test_each_shipped_policy_is_the_recipe_its_command_names_in_the_repo() -> No
         assert argv[0] == "agv" and argv[1] in ("train", "sweep"), record["command"]
         config = argv[argv.index("--config") + 1]
         assert config.startswith("train/configs/") and (ROOT / config).is_file(), (algo, mode, seed, config)
+        argv[argv.index("--config") + 1] = str(ROOT / config)
+        ns = build_parser().parse_args(argv[1:])
         if argv[1] == "train":
-            argv[argv.index("--config") + 1] = str(ROOT / config)
-            args = args_from_namespace(build_parser().parse_args(argv[1:]))
-        else:  # a sweep trial: the config's fields with the trial's algorithm and seed
-            assert algo in argv[argv.index("--algos") + 1:] and str(seed) in argv[argv.index("--seeds") + 1:]
-            args = TrainArgs(**{**json.loads((ROOT / config).read_text()), "algo": algo, "seed": seed})
+            args = args_from_namespace(ns)
+        else:  # a sweep trial: the sweep's own trial of this algorithm and seed
+            (trial,) = [t for t in sweep.trial_configs(sweep.args_from_namespace(ns))
+                        if t["args"]["algo"] == algo and t["args"]["seed"] == seed]
+            args = TrainArgs(**trial["args"])
         assert args.seed == seed
         drop = ("seed", "out")
         assert ({k: v for k, v in dataclasses.asdict(args).items() if k not in drop}
