@@ -81,7 +81,7 @@ docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir site
 
 test: $(STAMP) aot lint docs test-rllib
-	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -q
+	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -q --durations=15
 
 # the RLlib helper (agv_env/rllib.py) and a short RLlib PPO run, in the RLlib environment
 test-rllib: $(RLLIB_STAMP) aot

@@ -41,6 +41,7 @@ from agv_env.layout import (
     C_LANES,
     C_LO,
     C_MAX_HEADING,
+    C_MIN_SPEED,
     C_MODE,
     C_NSUB,
     C_PREVIEW,
@@ -591,7 +592,8 @@ def finish_one(i, S, bank, meta, cfg, action, obs, out, flags):  # type: ignore[
     vx = S[i, S_VX]
     lost = abs(out[i, L.I_HEADING_ERROR]) > cfg[C_MAX_HEADING] or (
         vx > SLIP_MIN_SPEED and abs(S[i, S_VY]) > cfg[C_SLIP_TAN] * vx)  # |atan(vy / vx)| > limit
-    terminated = (not finite) or abs(e_lat) > meta[i, M_CORRIDOR] or lost
+    stalled = out[i, L.I_SPEED] < cfg[C_MIN_SPEED] * out[i, L.I_SPEED_REF]  # never with -inf
+    terminated = (not finite) or abs(e_lat) > meta[i, M_CORRIDOR] or lost or stalled
     if finite:
         # each term in [-w, 0] (see layout.REWARD_TERMS); float64 from the float32 observation
         q_lat = VM.fmin(abs(e_lat) / REWARD_LATERAL_SCALE, 1.0)
@@ -619,8 +621,9 @@ def _step_impl(state, params, bank, meta, cfg, action, skip, obs, out, flags):  
     reward) and flags.
 
     Returns -1, or the first row whose action is not finite, in which case nothing is stepped.
-    ``flags[i, 0]``: terminated (a non-finite state, beyond its corridor, or a loss of control:
-    heading error or body slip angle beyond its limit), ``flags[i, 1]``: truncated (horizon
+    ``flags[i, 0]``: terminated (a non-finite state, beyond its corridor, a loss of control:
+    heading error or body slip angle beyond its limit, or a stall: speed below its fraction of the
+    reference speed), ``flags[i, 1]``: truncated (horizon
     reached). A terminated step earns no alive bonus. Finite actions are clipped to [-1, 1].
     Vehicles go in blocks of ``cfg[C_LANES]`` (at most BLOCK; each block's physics in
     :func:`advance_block`); with prange the blocks are shared among the threads.

@@ -64,6 +64,8 @@ def default_config() -> dict[str, Any]:
         "max_heading_error": math.pi / 2,  # loss of control beyond this |heading error| [rad]; None: never
         "max_slip_angle": 0.6,  # loss of control beyond this |body slip angle| atan(vy / vx) [rad], judged
         #                        above 1 m/s; None: never
+        "min_speed_ratio": None,  # stall below this x the reference speed [-], in (0, 1); None: never
+        #                          (judged from the first step, so for starts near the reference speed)
         "randomize": None,  # None | True | {VehicleParams field: (low, high) absolute}
         "obs_noise": None,  # None | std for every field | {obs field: std}, in the field's unit
         "initial_noise": {"lateral": 0.1, "heading": 0.02, "speed": 0.5},  # uniform +- [m, rad, m/s]
@@ -101,6 +103,7 @@ class EnvConfig(Mapping[str, Any]):
     max_lateral_error: float | None  #: as given [m]; the core's ``max_lateral_error`` is the one in force
     max_heading_error: float | None  #: [rad]; None: no limit
     max_slip_angle: float | None  #: [rad]; None: no limit
+    min_speed_ratio: float | None  #: [-]; None: no stall limit
     randomize: dict[str, tuple[float, float]] | None  #: absolute (low, high) per VehicleParams field
     obs_noise: np.ndarray | None  #: std per observation field
     initial_noise: dict[str, float]  #: uniform +- [m, rad, m/s]
@@ -213,6 +216,12 @@ def make_config(kwargs: Mapping[str, Any], external: str | None = None,
             cfg[key] = positive(key, cfg[key])
     if cfg["max_heading_error"] is not None:
         cfg["max_heading_error"] = positive("max_heading_error", cfg["max_heading_error"])
+    if cfg["min_speed_ratio"] is not None:
+        ratio = finite("min_speed_ratio", cfg["min_speed_ratio"])
+        if not 0.0 < ratio < 1.0:
+            raise ValueError("min_speed_ratio must lie in (0, 1) (a fraction of the reference speed) or be None "
+                             f"for no stall limit, got {cfg['min_speed_ratio']!r}")
+        cfg["min_speed_ratio"] = ratio
     if cfg["max_slip_angle"] is not None:
         cfg["max_slip_angle"] = positive("max_slip_angle", cfg["max_slip_angle"])
         if cfg["max_slip_angle"] >= math.pi / 2:

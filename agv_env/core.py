@@ -50,7 +50,7 @@ def observation_bounds(cfg: EnvConfig, corridor: float) -> tuple[np.ndarray, np.
 
 
 #: why the core ends an episode (``info["termination"]``; ``""`` while it goes on)
-TERMINATION_REASONS: tuple[str, ...] = ("corridor", "loss_of_control", "non_finite")
+TERMINATION_REASONS: tuple[str, ...] = ("corridor", "loss_of_control", "non_finite", "stall")
 
 
 class TrackingCore:
@@ -139,6 +139,7 @@ class TrackingCore:
         c[L.C_HI:L.C_HI + L.N_OBS] = self.obs_high
         c[L.C_MAX_HEADING] = math.inf if cfg["max_heading_error"] is None else cfg["max_heading_error"]
         c[L.C_SLIP_TAN] = math.inf if cfg["max_slip_angle"] is None else math.tan(cfg["max_slip_angle"])
+        c[L.C_MIN_SPEED] = -math.inf if cfg["min_speed_ratio"] is None else cfg["min_speed_ratio"]
         #: the kernel's configuration row (agv_env.layout ``C_*``): mode, tyre model, rates, reward
         #: weights, preview times, observation bounds, loss-of-control limits
         self.kernel_config = c
@@ -280,16 +281,22 @@ class TrackingCore:
     def terminations(self, rows: np.ndarray | None = None) -> np.ndarray:
         """Why each vehicle of ``rows`` (default: all) terminated at the last step, as an object
         array: ``"non_finite"`` (its state is not finite), ``"corridor"`` (beyond its corridor),
-        ``"loss_of_control"`` (heading error or body slip angle beyond its limit), or ``""`` (it did
-        not). The kernel's tests in that order. Vectorized: no Python loop over vehicles."""
+        ``"loss_of_control"`` (heading error or body slip angle beyond its limit), ``"stall"`` (speed
+        below ``min_speed_ratio`` of the reference speed, and none of the others), or ``""`` (it did
+        not). Vectorized: no Python loop over vehicles."""
         rows = np.arange(self.num_envs) if rows is None else np.asarray(rows, dtype=np.int64)
         out = np.full(len(rows), "", dtype=object)
         term = self.flags[rows, 0]
         if term.any():
             hit = rows[term]
-            wide = np.abs(self.out[hit, L.I_LATERAL_ERROR]) > self.meta[hit, L.M_CORRIDOR]
+            info, c = self.out[hit], self.kernel_config
+            wide = np.abs(info[:, L.I_LATERAL_ERROR]) > self.meta[hit, L.M_CORRIDOR]
+            stalled = info[:, L.I_SPEED] < c[L.C_MIN_SPEED] * info[:, L.I_SPEED_REF]
+            vx, vy = self.S[hit, L.S_VX], self.S[hit, L.S_VY]
+            lost = ~stalled | (np.abs(info[:, L.I_HEADING_ERROR]) > c[L.C_MAX_HEADING]) \
+                | ((vx > L.SLIP_MIN_SPEED) & (np.abs(vy) > c[L.C_SLIP_TAN] * vx))  # a stall that skids is a loss
             out[term] = np.where(~np.isfinite(self.S[hit]).all(axis=1), "non_finite",
-                                 np.where(wide, "corridor", "loss_of_control"))
+                                 np.where(wide, "corridor", np.where(lost, "loss_of_control", "stall")))
         return out
 
     def termination(self, row: int) -> str:

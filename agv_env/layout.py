@@ -142,7 +142,8 @@ C_LO = C_PREVIEW + N_PREVIEW
 C_HI = C_LO + N_OBS
 C_MAX_HEADING = C_HI + N_OBS  # loss of control beyond this |heading error| [rad] (inf: never)
 C_SLIP_TAN = C_MAX_HEADING + 1  # tan of the body slip angle limit [-] (inf: never)
-C_LANES = C_SLIP_TAN + 1  # vehicles per block of the step, at most BLOCK [-] (a load balance, no result)
+C_MIN_SPEED = C_SLIP_TAN + 1  # stall below this x the reference speed [-] (-inf: never)
+C_LANES = C_MIN_SPEED + 1  # vehicles per block of the step, at most BLOCK [-] (a load balance, no result)
 N_CONFIG = C_LANES + 1
 # the step's largest block of vehicles: its body loop is the one the compiler vectorizes, and a
 # block's scratch (a few kB) stays in the L1 cache

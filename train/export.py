@@ -1,8 +1,8 @@
 """``agv export``: copy a finished run's policy files (``model.zip``, ``vecnormalize.pkl``,
-``args.json``, ``training.json``, ``curve.png``) into a folder, e.g. ``train/policies/voltage`` to
+``args.json``, ``training.json``, ``curve.png``) into a folder, e.g. ``train/policies/ppo/voltage/s0`` to
 ship it as the default policy of its action mode.
 
-    agv export runs/<run> train/policies/voltage
+    agv export runs/<run> train/policies/ppo/voltage/s0
 """
 
 from __future__ import annotations

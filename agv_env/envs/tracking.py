@@ -161,9 +161,11 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     ## Episode End
     Terminated when |lateral_error| exceeds ``max_lateral_error`` (4 m; 25 m for the heading step),
     on a loss of control (|heading_error| > ``max_heading_error``, pi/2 rad, or a body slip angle
-    |atan(vy / vx)| > ``max_slip_angle``, 0.6 rad, above 1 m/s) or when the state is not finite,
-    with the reason in ``info["termination"]`` (``"corridor"``, ``"loss_of_control"`` or
-    ``"non_finite"``; ``""`` otherwise); the terminating step earns no alive bonus. Truncated
+    |atan(vy / vx)| > ``max_slip_angle``, 0.6 rad, above 1 m/s), on a stall if
+    ``min_speed_ratio`` is set (speed below that fraction of the reference speed; off by default)
+    or when the state is not finite, with the reason in ``info["termination"]`` (``"corridor"``,
+    ``"loss_of_control"``, ``"stall"`` or ``"non_finite"``; ``""`` otherwise); the terminating step
+    earns no alive bonus. Truncated
     after ``horizon`` seconds (20 s, 2000 steps at 100 Hz).
 
     ## Arguments
@@ -172,6 +174,7 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     vector env also a list of them, one vehicle per sub-env),
     ``control_frequency`` [Hz], ``physics_frequency`` [Hz], ``horizon`` [s],
     ``max_lateral_error`` [m], ``max_heading_error`` [rad], ``max_slip_angle`` [rad],
+    ``min_speed_ratio`` [-],
     ``randomize`` (None, True, or ``{field: (low, high)}`` sampled
     from ``self.np_random`` at each reset), ``obs_noise`` (std, or ``{field: std}``),
     ``initial_noise``, ``preview_times``, ``reward_weights``, ``render_mode`` and the scenario's
@@ -192,7 +195,7 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
       limit held inside the integration; bounded reward terms (each in [-weight, 0], the same
       scales on every path, the rate term the action's total variation). Since 0.2.0: loss of
       control terminates (``max_heading_error``, ``max_slip_angle``); a terminating step earns
-      no alive bonus.
+      no alive bonus; an optional stall limit (``min_speed_ratio``, off by default).
 
     ## Example
     >>> import gymnasium as gym

@@ -102,14 +102,15 @@ def test_bad_limits_are_refused_with_the_key_named(bad: object) -> None:
 
 
 # the thesis's tuned laws and the default baselines keep control on every named scenario and
-# both fixed vehicles; some hand-set and tuned baselines do spin in the heading step (the
-# benchmark reports those as failures)
+# both fixed vehicles, and none of them stalls below the training recipe's half the reference
+# speed; some hand-set and tuned baselines do spin in the heading step (the benchmark reports
+# those as failures)
 KEEP_CONTROL = ("stsmc-ga", "stsmc-pso", "fopid-ga", "fopid-pso", "pid-pso", "lqr", "mpc", "pure-pursuit", "stanley")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", KEEP_CONTROL)
-def test_no_shipped_keeping_preset_trips_the_limits_on_any_named_scenario(name: str) -> None:
+def test_no_shipped_keeping_preset_trips_the_limits_or_stalls_on_any_named_scenario(name: str) -> None:
     from train.registry import make_controller
 
     policy = make_controller(name, "voltage")
@@ -117,13 +118,13 @@ def test_no_shipped_keeping_preset_trips_the_limits_on_any_named_scenario(name: 
         for params in ("thesis", "thesis_perturbed"):
             if hasattr(policy, "reset"):
                 policy.reset()
-            env = TrackingVectorEnv(2, scenario=scenario, params=params)
+            env = TrackingVectorEnv(2, scenario=scenario, params=params, min_speed_ratio=0.5)
             obs, _ = env.reset(seed=[0, 1])
             start, alive = np.ones(2, bool), np.ones(2, bool)
             while alive.any():
                 a, _ = policy.predict(obs, episode_start=start, deterministic=True)
                 start[:] = False
                 obs, _, term, trunc, info = env.step(np.asarray(a).reshape(2, 2))
-                lost = alive & term & (info.get("termination", np.full(2, "")) == "loss_of_control")
+                lost = alive & term & np.isin(info.get("termination", np.full(2, "")), ("loss_of_control", "stall"))
                 assert not lost.any(), (scenario, params)
                 alive &= ~(term | trunc)
