@@ -63,6 +63,7 @@ from agv_env.layout import (
     N_STATE,
     OUT_REWARD,
     OUT_REWARD0,
+    OUT_TERMINATION,
     P_CF,
     P_CR,
     P_CRR,
@@ -129,6 +130,10 @@ from agv_env.layout import (
     S_X,
     S_Y,
     SLIP_MIN_SPEED,
+    T_CORRIDOR,
+    T_LOSS_OF_CONTROL,
+    T_NON_FINITE,
+    T_STALL,
     TIMING_TIME,
     TYRE_LINEAR,
     TYRE_SATURATED,
@@ -590,10 +595,17 @@ def finish_one(i, S, bank, meta, cfg, action, obs, out, flags):  # type: ignore[
     S[i, S_A0] = a0
     S[i, S_A1] = a1
     vx = S[i, S_VX]
-    lost = abs(out[i, L.I_HEADING_ERROR]) > cfg[C_MAX_HEADING] or (
-        vx > SLIP_MIN_SPEED and abs(S[i, S_VY]) > cfg[C_SLIP_TAN] * vx)  # |atan(vy / vx)| > limit
-    stalled = out[i, L.I_SPEED] < cfg[C_MIN_SPEED] * out[i, L.I_SPEED_REF]  # never with -inf
-    terminated = (not finite) or abs(e_lat) > meta[i, M_CORRIDOR] or lost or stalled
+    why = 0  # the first test that ends the episode (layout.TERMINATIONS)
+    if not finite:
+        why = T_NON_FINITE
+    elif abs(e_lat) > meta[i, M_CORRIDOR]:
+        why = T_CORRIDOR
+    elif abs(out[i, L.I_HEADING_ERROR]) > cfg[C_MAX_HEADING] or (
+            vx > SLIP_MIN_SPEED and abs(S[i, S_VY]) > cfg[C_SLIP_TAN] * vx):  # |atan(vy / vx)| > limit
+        why = T_LOSS_OF_CONTROL
+    elif out[i, L.I_SPEED] < cfg[C_MIN_SPEED] * out[i, L.I_SPEED_REF]:  # never with -inf
+        why = T_STALL
+    terminated = why != 0
     if finite:
         # each term in [-w, 0] (see layout.REWARD_TERMS); float64 from the float32 observation
         q_lat = VM.fmin(abs(e_lat) / REWARD_LATERAL_SCALE, 1.0)
@@ -612,6 +624,7 @@ def finish_one(i, S, bank, meta, cfg, action, obs, out, flags):  # type: ignore[
     for j in range(r0, r0 + N_REWARD):
         total += out[i, j]
     out[i, OUT_REWARD] = total
+    out[i, OUT_TERMINATION] = why
     flags[i, 0] = terminated
     flags[i, 1] = S[i, S_K] >= cfg[C_HSTEPS]
 
@@ -623,8 +636,8 @@ def _step_impl(state, params, bank, meta, cfg, action, skip, obs, out, flags):  
     Returns -1, or the first row whose action is not finite, in which case nothing is stepped.
     ``flags[i, 0]``: terminated (a non-finite state, beyond its corridor, a loss of control:
     heading error or body slip angle beyond its limit, or a stall: speed below its fraction of the
-    reference speed), ``flags[i, 1]``: truncated (horizon
-    reached). A terminated step earns no alive bonus. Finite actions are clipped to [-1, 1].
+    reference speed; the reason in ``out[i, OUT_TERMINATION]``), ``flags[i, 1]``: truncated
+    (horizon reached). A terminated step earns no alive bonus. Finite actions are clipped to [-1, 1].
     Vehicles go in blocks of ``cfg[C_LANES]`` (at most BLOCK; each block's physics in
     :func:`advance_block`); with prange the blocks are shared among the threads.
     """

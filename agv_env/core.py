@@ -50,7 +50,8 @@ def observation_bounds(cfg: EnvConfig, corridor: float) -> tuple[np.ndarray, np.
 
 
 #: why the core ends an episode (``info["termination"]``; ``""`` while it goes on)
-TERMINATION_REASONS: tuple[str, ...] = ("corridor", "loss_of_control", "non_finite", "stall")
+TERMINATION_REASONS: tuple[str, ...] = L.TERMINATIONS[1:]
+_REASONS = np.array(L.TERMINATIONS, dtype=object)  # by the kernel's code
 
 
 class TrackingCore:
@@ -141,7 +142,7 @@ class TrackingCore:
         c[L.C_SLIP_TAN] = math.inf if cfg["max_slip_angle"] is None else math.tan(cfg["max_slip_angle"])
         c[L.C_MIN_SPEED] = -math.inf if cfg["min_speed_ratio"] is None else cfg["min_speed_ratio"]
         #: the kernel's configuration row (agv_env.layout ``C_*``): mode, tyre model, rates, reward
-        #: weights, preview times, observation bounds, loss-of-control limits
+        #: weights, preview times, observation bounds, loss-of-control and stall limits
         self.kernel_config = c
         self.P = np.tile(pack_params([self.params], self.dt_sim)[0], (n, 1)) if per_env is None \
             else pack_params(self.nominal, self.dt_sim)
@@ -282,26 +283,14 @@ class TrackingCore:
         """Why each vehicle of ``rows`` (default: all) terminated at the last step, as an object
         array: ``"non_finite"`` (its state is not finite), ``"corridor"`` (beyond its corridor),
         ``"loss_of_control"`` (heading error or body slip angle beyond its limit), ``"stall"`` (speed
-        below ``min_speed_ratio`` of the reference speed, and none of the others), or ``""`` (it did
-        not). Vectorized: no Python loop over vehicles."""
+        below ``min_speed_ratio`` of the reference speed), or ``""`` (it did not): the first of the
+        kernel's tests, in that order, that ended the episode, as the kernel recorded it."""
         rows = np.arange(self.num_envs) if rows is None else np.asarray(rows, dtype=np.int64)
-        out = np.full(len(rows), "", dtype=object)
-        term = self.flags[rows, 0]
-        if term.any():
-            hit = rows[term]
-            info, c = self.out[hit], self.kernel_config
-            wide = np.abs(info[:, L.I_LATERAL_ERROR]) > self.meta[hit, L.M_CORRIDOR]
-            stalled = info[:, L.I_SPEED] < c[L.C_MIN_SPEED] * info[:, L.I_SPEED_REF]
-            vx, vy = self.S[hit, L.S_VX], self.S[hit, L.S_VY]
-            lost = ~stalled | (np.abs(info[:, L.I_HEADING_ERROR]) > c[L.C_MAX_HEADING]) \
-                | ((vx > L.SLIP_MIN_SPEED) & (np.abs(vy) > c[L.C_SLIP_TAN] * vx))  # a stall that skids is a loss
-            out[term] = np.where(~np.isfinite(self.S[hit]).all(axis=1), "non_finite",
-                                 np.where(wide, "corridor", np.where(lost, "loss_of_control", "stall")))
-        return out
+        return _REASONS[self.out[rows, L.OUT_TERMINATION].astype(np.int64)]
 
     def termination(self, row: int) -> str:
         """:meth:`terminations` of one vehicle."""
-        return str(self.terminations(np.array([row]))[0]) if self.flags[row, 0] else ""
+        return str(_REASONS[int(self.out[row, L.OUT_TERMINATION])])
 
     # -- step -----------------------------------------------------------------------------------
     def step(self, actions: np.ndarray, skip: np.ndarray | None = None) -> None:

@@ -132,10 +132,14 @@ W_EFFORT, W_RATE, W_ALIVE = REWARD_INDEX["effort"], REWARD_INDEX["rate"], REWARD
 REWARD_LATERAL_SCALE = 2.0  # [m]
 REWARD_HEADING_SCALE = math.pi  # [rad]: the largest wrapped heading error
 REWARD_SPEED_SCALE = 5.0  # [m/s]: the speed term saturates beyond this error
-# output row out[i, :]: the info fields, then the reward terms, then the reward
+# output row out[i, :]: the info fields, then the reward terms, the reward, and why the vehicle
+# terminated at the step (its index in TERMINATIONS, 0 while it goes on), which the kernel decides
 OUT_REWARD0 = N_INFO
 OUT_REWARD = N_INFO + N_REWARD
-N_OUT = OUT_REWARD + 1
+OUT_TERMINATION = OUT_REWARD + 1
+N_OUT = OUT_TERMINATION + 1
+TERMINATIONS: tuple[str, ...] = ("", "corridor", "loss_of_control", "non_finite", "stall")
+T_CORRIDOR, T_LOSS_OF_CONTROL, T_NON_FINITE, T_STALL = 1, 2, 3, 4
 
 C_PREVIEW = C_W0 + N_REWARD
 C_LO = C_PREVIEW + N_PREVIEW

@@ -165,8 +165,7 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     ``min_speed_ratio`` is set (speed below that fraction of the reference speed; off by default)
     or when the state is not finite, with the reason in ``info["termination"]`` (``"corridor"``,
     ``"loss_of_control"``, ``"stall"`` or ``"non_finite"``; ``""`` otherwise); the terminating step
-    earns no alive bonus. Truncated
-    after ``horizon`` seconds (20 s, 2000 steps at 100 Hz).
+    earns no alive bonus. Truncated after ``horizon`` seconds (20 s, 2000 steps at 100 Hz).
 
     ## Arguments
     ``scenario``, ``action_mode`` (voltage | setpoint | ideal), ``tyre_model`` (atan | linear |
@@ -243,7 +242,7 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
             self._record()
             if self.render_mode == "human":
                 self.render()
-        return self._observation(), values[-1], terminated, truncated, info
+        return self._observation(), values[L.OUT_REWARD], terminated, truncated, info
 
     def _observation(self) -> np.ndarray:
         obs = self.core.obs[0].copy()
