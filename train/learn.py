@@ -36,8 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from agv_env import ACTION_MODES, make_config, resolve_env
+from agv_env import ACTION_MODES, DEFAULT_RANDOMIZE, VehicleParams, make_config, resolve_env
 from agv_env.files import write_json_atomic
+from agv_env.params import resolve_params
 from agv_env.validation import choice, integer
 from train.checkpoints import (
     REPLAY_BUFFER_FILE,
@@ -72,6 +73,11 @@ class TrainArgs:
     randomize: bool = arg(
         True,
         "domain randomization of the vehicle at every reset (mass, yaw inertia, cornering stiffness)")
+    randomize_scale: dict[str, Any] = arg(
+        {},
+        "randomize's ranges as multipliers [low, high] of the nominal vehicle's fields (JSON), replacing or adding "
+        "to the defaults (mass and yaw inertia 0.9-1.1, cornering stiffness 0.5-1.0), "
+        'e.g. {"cornering_stiffness_front": [0.4, 1.0]}')
     horizon: float = arg(20.0, "episode length [s]")
     env_options: dict[str, Any] = arg(
         {},
@@ -193,6 +199,7 @@ def validate(args: TrainArgs) -> None:
     taken = sorted(set(args.env_options) & set(OWN_ENV_KEYS))
     if taken:
         raise ValueError(f"env_options may not set {taken}: they have their own fields ({', '.join(OWN_ENV_KEYS)})")
+    validate_randomize_scale(args)
     kwargs = run_env_kwargs(args)
     env = resolve_env(kwargs.pop("scenario"))
     if env.highway:
@@ -206,6 +213,42 @@ def validate(args: TrainArgs) -> None:
 OWN_ENV_KEYS = ("scenario", "action_mode", "randomize", "horizon")
 
 
+def validate_randomize_scale(args: TrainArgs) -> None:
+    """``randomize_scale``: multipliers ``0 < low <= high`` of known fields, with ``randomize`` on and one
+    nominal vehicle to multiply."""
+    scale = args.randomize_scale
+    if not isinstance(scale, dict):
+        raise ValueError(f"randomize_scale must be a JSON object {{field: [low, high]}}, got {scale!r}")
+    if not scale:
+        return
+    if not args.randomize:
+        raise ValueError("randomize_scale needs randomize on (it sets randomize's ranges)")
+    if isinstance(args.env_options.get("params"), (list, tuple)):
+        raise ValueError("randomize_scale needs one nominal vehicle: env_options.params must not be a list")
+    fields = VehicleParams.scalar_fields()
+    for key, pair in scale.items():
+        if key not in fields:
+            raise ValueError(f"randomize_scale: unknown VehicleParams field {key!r}; valid fields: {', '.join(fields)}")
+        try:
+            lo, hi = (float(v) for v in pair)
+        except (TypeError, ValueError):
+            raise ValueError(f"randomize_scale[{key!r}] must be a [low, high] pair, got {pair!r}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo <= hi):
+            raise ValueError(f"randomize_scale[{key!r}] must be multipliers with 0 < low <= high, got {pair!r}")
+
+
+def run_randomize(args: TrainArgs) -> bool | dict[str, tuple[float, float]] | None:
+    """The env's ``randomize`` of a run: None (off), True (the defaults) or, with ``randomize_scale``,
+    the absolute ranges of the nominal vehicle (``env_options.params``, the thesis vehicle by default)."""
+    if not args.randomize:
+        return None
+    if not args.randomize_scale:
+        return True
+    nominal = resolve_params(args.env_options.get("params"))
+    scale = {**DEFAULT_RANDOMIZE, **{k: (float(lo), float(hi)) for k, (lo, hi) in args.randomize_scale.items()}}
+    return {k: (getattr(nominal, k) * lo, getattr(nominal, k) * hi) for k, (lo, hi) in scale.items()}
+
+
 def run_scenario(args: TrainArgs) -> str | list[str]:
     """The scenario of a run: its one name or highway-env id, or the list each reset draws from."""
     return args.scenario[0] if len(args.scenario) == 1 else list(args.scenario)
@@ -215,7 +258,7 @@ def run_env_kwargs(args: TrainArgs) -> dict[str, Any]:
     """The env keyword arguments of a run (training and evaluation envs alike), ``scenario``
     included (:func:`agv_env.resolve_env` says which env it is)."""
     return {"scenario": run_scenario(args), "action_mode": args.action_mode,
-            "randomize": True if args.randomize else None, "horizon": args.horizon, **args.env_options}
+            "randomize": run_randomize(args), "horizon": args.horizon, **args.env_options}
 
 
 def run_vec_env(args: TrainArgs, n: int) -> Any:

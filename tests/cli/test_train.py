@@ -135,6 +135,34 @@ def test_train_rejects_bad_arguments(tmp_path: Path) -> None:
     assert not [p for p in tmp_path.iterdir() if p.is_dir()]  # no run folder was started
 
 
+
+def test_randomize_scale_sets_the_training_vehicles_ranges_and_refuses_bad_ones(tmp_path: Path) -> None:
+    """``randomize_scale`` multiplies the nominal vehicle: the training sub-envs draw cornering
+    stiffness down to 0.4x (randomize=True's 0.5x is the floor without it), the other fields keep
+    their default ranges; bad scales are refused before a run folder exists."""
+    from agv_env import VehicleParams
+    from train.learn import TrainArgs, run_vec_env, validate
+
+    nominal = VehicleParams.preset("thesis")
+    args = TrainArgs(randomize_scale={"cornering_stiffness_front": [0.4, 1.0]}, n_envs=256)
+    validate(args)
+    env = run_vec_env(args, 256)
+    env.seed(3)
+    env.reset()
+    drawn = env.get_attr("params")
+    front = np.array([p.cornering_stiffness_front for p in drawn]) / nominal.cornering_stiffness_front
+    rear = np.array([p.cornering_stiffness_rear for p in drawn]) / nominal.cornering_stiffness_rear
+    mass = np.array([p.mass for p in drawn]) / nominal.mass
+    assert front.min() < 0.45 and 0.4 <= front.min() and front.max() <= 1.0
+    assert 0.5 <= rear.min() < 0.55 and rear.max() <= 1.0
+    assert 0.9 <= mass.min() and mass.max() <= 1.1
+    env.close()
+    for bad in ('{"cornering_stiffness_front": [0, 1]}', '{"cornering_stiffness_front": [1, 0.5]}',
+                '{"tyre": [0.5, 1]}', '{"mass": 2}'):
+        assert main(["train", "--randomize-scale", bad, "--out", str(tmp_path)]) == 2
+    assert main(["train", "--randomize-scale", '{"mass": [0.5, 1]}', "--no-randomize", "--out", str(tmp_path)]) == 2
+    assert not list(tmp_path.iterdir())
+
 CONFIG = {"total_timesteps": 8192, "n_envs": 8, "n_steps": 64, "batch_size": 256, "n_epochs": 2, "horizon": 2.0,
           "checkpoint_every": 512, "eval_every": 4096, "eval_episodes": 2, "progress_bar": False}
 
@@ -295,8 +323,10 @@ def test_each_shipped_policy_is_the_recipe_its_command_names_in_the_repo() -> No
             args = TrainArgs(**trial["args"])
         assert args.seed == seed
         drop = ("seed", "out")
+        # a field added after the run was trained counts as its default (what the run had)
+        recorded = {**dataclasses.asdict(TrainArgs()), **record["args"]}
         assert ({k: v for k, v in dataclasses.asdict(args).items() if k not in drop}
-                == {k: v for k, v in record["args"].items() if k not in drop}), (algo, mode, seed)
+                == {k: v for k, v in recorded.items() if k not in drop}), (algo, mode, seed)
 
 
 @pytest.mark.parametrize(("algo", "mode", "seed"), _shipped())
