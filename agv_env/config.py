@@ -27,7 +27,7 @@ from agv_env.roads import road_options
 from agv_env.validation import choice, finite, integer, nonnegative, positive
 
 __all__ = ["ACTION_MODES", "DEFAULT_RANDOMIZE", "INITIAL_NOISE_KEYS", "ROAD", "ROAD_CORRIDOR", "SCENARIO_NAMES",
-           "TYRE_MODELS", "EnvConfig", "default_config", "make_config"]
+           "TYRE_MODELS", "EnvConfig", "default_config", "make_config", "scaled_ranges"]
 
 ROAD = "random_road"
 #: every scenario name: the fixed ones of agv_env.references and the procedural roads
@@ -294,20 +294,36 @@ def _randomize_ranges(spec: Any, params: VehicleParams) -> dict[str, tuple[float
     if spec is None or spec is False:
         return None
     if spec is True:
-        return {k: (getattr(params, k) * lo, getattr(params, k) * hi) for k, (lo, hi) in DEFAULT_RANDOMIZE.items()}
+        return scaled_ranges({}, params)
     if not isinstance(spec, Mapping):
         raise ValueError(f"randomize must be None, True or a dict {{field: (low, high)}}, got {spec!r}")
+    return _field_ranges("randomize", spec, multipliers=False)
+
+
+def scaled_ranges(scale: Mapping[str, Any], params: VehicleParams,
+                  name: str = "randomize_scale") -> dict[str, tuple[float, float]]:
+    """``randomize``'s absolute ranges for vehicle ``params`` from multipliers of its fields:
+    :data:`DEFAULT_RANDOMIZE`'s, each replaced or added to by ``scale`` ``{field: (low, high)}``
+    (``0 < low <= high``; a bad one raises ValueError naming ``name``)."""
+    merged = {**DEFAULT_RANDOMIZE, **_field_ranges(name, scale, multipliers=True)}
+    return {k: (getattr(params, k) * lo, getattr(params, k) * hi) for k, (lo, hi) in merged.items()}
+
+
+def _field_ranges(name: str, spec: Mapping[str, Any], multipliers: bool) -> dict[str, tuple[float, float]]:
+    """``{field: (low, high)}`` of VehicleParams fields, checked: finite, low <= high, and for
+    multipliers 0 < low."""
     fields = VehicleParams.scalar_fields()
     out = {}
     for key in sorted(spec):
         if key not in fields:
-            raise ValueError(f"randomize: unknown VehicleParams field {key!r}; valid fields: {', '.join(fields)}")
+            raise ValueError(f"{name}: unknown VehicleParams field {key!r}; valid fields: {', '.join(fields)}")
         try:
             lo, hi = (float(v) for v in spec[key])
         except (TypeError, ValueError):
-            raise ValueError(f"randomize[{key!r}] must be a (low, high) pair, got {spec[key]!r}") from None
-        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-            raise ValueError(f"randomize[{key!r}] must be finite with low <= high, got {(lo, hi)}")
+            raise ValueError(f"{name}[{key!r}] must be a (low, high) pair, got {spec[key]!r}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi and (lo > 0.0 or not multipliers)):
+            bound = "0 < low <= high (multipliers)" if multipliers else "low <= high"
+            raise ValueError(f"{name}[{key!r}] must be finite with {bound}, got {(lo, hi)}")
         out[key] = (lo, hi)
     return out
 

@@ -36,7 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from agv_env import ACTION_MODES, DEFAULT_RANDOMIZE, VehicleParams, make_config, resolve_env
+from agv_env import ACTION_MODES, make_config, resolve_env
+from agv_env.config import scaled_ranges
 from agv_env.files import write_json_atomic
 from agv_env.params import resolve_params
 from agv_env.validation import choice, integer
@@ -214,27 +215,15 @@ OWN_ENV_KEYS = ("scenario", "action_mode", "randomize", "horizon")
 
 
 def validate_randomize_scale(args: TrainArgs) -> None:
-    """``randomize_scale``: multipliers ``0 < low <= high`` of known fields, with ``randomize`` on and one
-    nominal vehicle to multiply."""
+    """``randomize_scale`` needs ``randomize`` on and one nominal vehicle to multiply (its ranges
+    are checked by :func:`agv_env.config.scaled_ranges`)."""
     scale = args.randomize_scale
     if not isinstance(scale, dict):
         raise ValueError(f"randomize_scale must be a JSON object {{field: [low, high]}}, got {scale!r}")
-    if not scale:
-        return
-    if not args.randomize:
+    if scale and not args.randomize:
         raise ValueError("randomize_scale needs randomize on (it sets randomize's ranges)")
-    if isinstance(args.env_options.get("params"), (list, tuple)):
+    if scale and isinstance(args.env_options.get("params"), (list, tuple)):
         raise ValueError("randomize_scale needs one nominal vehicle: env_options.params must not be a list")
-    fields = VehicleParams.scalar_fields()
-    for key, pair in scale.items():
-        if key not in fields:
-            raise ValueError(f"randomize_scale: unknown VehicleParams field {key!r}; valid fields: {', '.join(fields)}")
-        try:
-            lo, hi = (float(v) for v in pair)
-        except (TypeError, ValueError):
-            raise ValueError(f"randomize_scale[{key!r}] must be a [low, high] pair, got {pair!r}") from None
-        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo <= hi):
-            raise ValueError(f"randomize_scale[{key!r}] must be multipliers with 0 < low <= high, got {pair!r}")
 
 
 def run_randomize(args: TrainArgs) -> bool | dict[str, tuple[float, float]] | None:
@@ -244,9 +233,7 @@ def run_randomize(args: TrainArgs) -> bool | dict[str, tuple[float, float]] | No
         return None
     if not args.randomize_scale:
         return True
-    nominal = resolve_params(args.env_options.get("params"))
-    scale = {**DEFAULT_RANDOMIZE, **{k: (float(lo), float(hi)) for k, (lo, hi) in args.randomize_scale.items()}}
-    return {k: (getattr(nominal, k) * lo, getattr(nominal, k) * hi) for k, (lo, hi) in scale.items()}
+    return scaled_ranges(args.randomize_scale, resolve_params(args.env_options.get("params")))
 
 
 def run_scenario(args: TrainArgs) -> str | list[str]:

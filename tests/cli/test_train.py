@@ -135,7 +135,6 @@ def test_train_rejects_bad_arguments(tmp_path: Path) -> None:
     assert not [p for p in tmp_path.iterdir() if p.is_dir()]  # no run folder was started
 
 
-
 def test_randomize_scale_sets_the_training_vehicles_ranges_and_refuses_bad_ones(tmp_path: Path) -> None:
     """``randomize_scale`` multiplies the nominal vehicle: the training sub-envs draw cornering
     stiffness down to 0.4x (randomize=True's 0.5x is the floor without it), the other fields keep
@@ -162,6 +161,7 @@ def test_randomize_scale_sets_the_training_vehicles_ranges_and_refuses_bad_ones(
         assert main(["train", "--randomize-scale", bad, "--out", str(tmp_path)]) == 2
     assert main(["train", "--randomize-scale", '{"mass": [0.5, 1]}', "--no-randomize", "--out", str(tmp_path)]) == 2
     assert not list(tmp_path.iterdir())
+
 
 CONFIG = {"total_timesteps": 8192, "n_envs": 8, "n_steps": 64, "batch_size": 256, "n_epochs": 2, "horizon": 2.0,
           "checkpoint_every": 512, "eval_every": 4096, "eval_episodes": 2, "progress_bar": False}
