@@ -45,6 +45,8 @@ from agv_env.layout import (
     C_MODE,
     C_NSUB,
     C_PREVIEW,
+    C_SCALE0,
+    C_SHAPE0,
     C_SLIP_TAN,
     C_TYRE,
     C_W0,
@@ -107,9 +109,6 @@ from agv_env.layout import (
     R_VD,
     R_X,
     R_Y,
-    REWARD_HEADING_SCALE,
-    REWARD_LATERAL_SCALE,
-    REWARD_SPEED_SCALE,
     S_A0,
     S_A1,
     S_DELTA,
@@ -129,6 +128,7 @@ from agv_env.layout import (
     S_VY,
     S_X,
     S_Y,
+    SHAPE_ABSOLUTE,
     SLIP_MIN_SPEED,
     T_CORRIDOR,
     T_LOSS_OF_CONTROL,
@@ -577,6 +577,14 @@ def advance_block(S, P, cfg, action, skip, lo, m, src, dst):  # type: ignore[no-
             S[i, S_DRATE] = S[i, S_SW] * inv_ns
 
 
+@_inline
+def _tracking_term(cfg, k, error):  # type: ignore[no-untyped-def]
+    """Tracking term k's penalty in [0, 1]: its |error| over its scale, capped at 1, squared or
+    (shape SHAPE_ABSOLUTE) as it is."""
+    q = VM.fmin(abs(error) / cfg[C_SCALE0 + k], 1.0)
+    return q if cfg[C_SHAPE0 + k] == SHAPE_ABSOLUTE else q * q
+
+
 @_jit
 def finish_one(i, S, bank, meta, cfg, action, obs, out, flags):  # type: ignore[no-untyped-def]
     """Vehicle i after its control step: the step count, observation, reward terms and flags."""
@@ -608,12 +616,9 @@ def finish_one(i, S, bank, meta, cfg, action, obs, out, flags):  # type: ignore[
     terminated = why != 0
     if finite:
         # each term in [-w, 0] (see layout.REWARD_TERMS); float64 from the float32 observation
-        q_lat = VM.fmin(abs(e_lat) / REWARD_LATERAL_SCALE, 1.0)
-        q_psi = float(obs[i, L.O_HEADING_ERROR]) / REWARD_HEADING_SCALE
-        q_v = VM.fmin(abs(float(obs[i, L.O_SPEED_ERROR])) / REWARD_SPEED_SCALE, 1.0)
-        out[i, r0 + W_LAT] = -cfg[w0 + W_LAT] * q_lat * q_lat
-        out[i, r0 + W_HEAD] = -cfg[w0 + W_HEAD] * VM.fmin(q_psi * q_psi, 1.0)
-        out[i, r0 + W_SPEED] = -cfg[w0 + W_SPEED] * q_v * q_v
+        out[i, r0 + W_LAT] = -cfg[w0 + W_LAT] * _tracking_term(cfg, W_LAT, e_lat)
+        out[i, r0 + W_HEAD] = -cfg[w0 + W_HEAD] * _tracking_term(cfg, W_HEAD, float(obs[i, L.O_HEADING_ERROR]))
+        out[i, r0 + W_SPEED] = -cfg[w0 + W_SPEED] * _tracking_term(cfg, W_SPEED, float(obs[i, L.O_SPEED_ERROR]))
         out[i, r0 + W_EFFORT] = -cfg[w0 + W_EFFORT] * 0.5 * (a0 * a0 + a1 * a1)
         out[i, r0 + W_RATE] = -cfg[w0 + W_RATE] * 0.25 * (abs(da0) + abs(da1))  # total variation of a
         out[i, r0 + W_ALIVE] = 0.0 if terminated else cfg[w0 + W_ALIVE]

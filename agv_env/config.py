@@ -79,6 +79,13 @@ def default_config() -> dict[str, Any]:
             "alive": 1.0,  # * 1 per step not terminated; above the other weights' sum, so a step on
             #                the path is always worth more than leaving the corridor
         },
+        "reward_scales": {  # the error at which a tracking term reaches its weight (and stays there)
+            "lateral": L.REWARD_LATERAL_SCALE,  # [m]
+            "heading": L.REWARD_HEADING_SCALE,  # [rad]
+            "speed": L.REWARD_SPEED_SCALE,  # [m/s]
+        },
+        "reward_shapes": {"lateral": "squared", "heading": "squared", "speed": "squared"},  # or "absolute":
+        #                 the term is its capped error ratio itself, not squared
         "scenario_options": {},  # options of the scenario (also plain keywords); for a list {name: {options}}
     }
 
@@ -109,6 +116,8 @@ class EnvConfig(Mapping[str, Any]):
     initial_noise: dict[str, float]  #: uniform +- [m, rad, m/s]
     preview_times: tuple[float, ...]  #: [s]
     reward_weights: dict[str, float]
+    reward_scales: dict[str, float]  #: [m, rad, m/s]
+    reward_shapes: dict[str, str]  #: "squared" or "absolute" per tracking term
     scenario_options: dict[str, Any]  #: as given
     # derived
     scenarios: tuple[str, ...] = ()  #: the scenario names (one, or the list)
@@ -229,12 +238,10 @@ def make_config(kwargs: Mapping[str, Any], external: str | None = None,
                              f"got {cfg['max_slip_angle']!r}")
     if cfg["max_episode_steps"] is not None:
         cfg["max_episode_steps"] = integer("max_episode_steps", cfg["max_episode_steps"], 1)
-    weights = dict(default_config()["reward_weights"])
-    for key, value in dict(cfg["reward_weights"]).items():
-        if key not in weights:
-            raise ValueError(f"unknown reward term {key!r}; valid terms: {', '.join(L.REWARD_TERMS)}")
-        weights[key] = finite(f"reward_weights[{key!r}]", value)
-    cfg["reward_weights"] = weights
+    cfg["reward_weights"] = _per_term(cfg, "reward_weights", "weight", L.REWARD_TERMS, finite)
+    cfg["reward_scales"] = _per_term(cfg, "reward_scales", "scale > 0", L.SCALED_TERMS, positive)
+    cfg["reward_shapes"] = _per_term(cfg, "reward_shapes", "shape", L.SCALED_TERMS,
+                                     lambda name, v: choice(name, v, L.REWARD_SHAPES))
     noise = dict(default_config()["initial_noise"])
     given = cfg["initial_noise"]
     if isinstance(given, (int, float)) and not isinstance(given, bool):
@@ -254,6 +261,21 @@ def make_config(kwargs: Mapping[str, Any], external: str | None = None,
         validate_extras(cfg)
     own = {k: cfg.pop(k) for k in _CONFIG_FIELDS}
     return EnvConfig(**own, extras=cfg)
+
+
+def _per_term(cfg: Mapping[str, Any], key: str, what: str, terms: tuple[str, ...],
+              check: Callable[[str, Any], Any]) -> dict[str, Any]:
+    """``default_config()[key]`` (a dict over reward ``terms``) updated by ``cfg[key]``, each value
+    checked by ``check(its name, value)``."""
+    values = dict(default_config()[key])
+    given = cfg[key]
+    if not isinstance(given, Mapping):
+        raise ValueError(f"{key} must be a dict {{term: {what}}} over {', '.join(terms)}, got {given!r}")
+    for term, value in given.items():
+        if term not in values:
+            raise ValueError(f"unknown {key} term {term!r}; valid terms: {', '.join(terms)}")
+        values[term] = check(f"{key}[{term!r}]", value)
+    return values
 
 
 def _scenario_names(scenario: Any) -> tuple[str, ...]:

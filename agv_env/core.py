@@ -134,6 +134,9 @@ class TrackingCore:
         c[L.C_WINDOW] = 200
         for k, name in enumerate(L.REWARD_TERMS):
             c[L.C_W0 + k] = cfg["reward_weights"][name]
+        for k, name in enumerate(L.SCALED_TERMS):
+            c[L.C_SCALE0 + k] = cfg["reward_scales"][name]
+            c[L.C_SHAPE0 + k] = L.REWARD_SHAPES.index(cfg["reward_shapes"][name])
         self.obs_low, self.obs_high = observation_bounds(cfg, self.max_lateral_error)
         c[L.C_PREVIEW:L.C_PREVIEW + L.N_PREVIEW] = cfg["preview_times"]
         c[L.C_LO:L.C_LO + L.N_OBS] = self.obs_low
@@ -142,7 +145,7 @@ class TrackingCore:
         c[L.C_SLIP_TAN] = math.inf if cfg["max_slip_angle"] is None else math.tan(cfg["max_slip_angle"])
         c[L.C_MIN_SPEED] = -math.inf if cfg["min_speed_ratio"] is None else cfg["min_speed_ratio"]
         #: the kernel's configuration row (agv_env.layout ``C_*``): mode, tyre model, rates, reward
-        #: weights, preview times, observation bounds, loss-of-control and stall limits
+        #: weights and scales, preview times, observation bounds, loss-of-control and stall limits
         self.kernel_config = c
         self.P = np.tile(pack_params([self.params], self.dt_sim)[0], (n, 1)) if per_env is None \
             else pack_params(self.nominal, self.dt_sim)

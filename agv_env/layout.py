@@ -128,10 +128,17 @@ W_LAT, W_HEAD, W_SPEED = REWARD_INDEX["lateral"], REWARD_INDEX["heading"], REWAR
 W_EFFORT, W_RATE, W_ALIVE = REWARD_INDEX["effort"], REWARD_INDEX["rate"], REWARD_INDEX["alive"]
 # each tracking term is its error over a scale, squared, capped at 1, so every term lies in
 # [-weight, 0] and a step kept on the path is always worth more than leaving it (see core.py); the
-# scales are the same in every scenario, so a reward means the same on every path of a mix
+# scales are the same in every scenario, so a reward means the same on every path of a mix. These
+# are the defaults of the ``reward_scales`` key (agv_env.config), in SCALED_TERMS order
 REWARD_LATERAL_SCALE = 2.0  # [m]
 REWARD_HEADING_SCALE = math.pi  # [rad]: the largest wrapped heading error
 REWARD_SPEED_SCALE = 5.0  # [m/s]: the speed term saturates beyond this error
+SCALED_TERMS: tuple[str, ...] = ("lateral", "heading", "speed")
+# ``reward_shapes``: a tracking term's error ratio squared (the default) or as it is, whose slope
+# does not vanish at zero error
+REWARD_SHAPES: tuple[str, ...] = ("squared", "absolute")
+SHAPE_SQUARED, SHAPE_ABSOLUTE = 0, 1
+assert SCALED_TERMS == REWARD_TERMS[:len(SCALED_TERMS)]  # the kernel indexes a term's scale by its W_*
 # output row out[i, :]: the info fields, then the reward terms, the reward, and why the vehicle
 # terminated at the step (its index in TERMINATIONS, 0 while it goes on), which the kernel decides
 OUT_REWARD0 = N_INFO
@@ -148,7 +155,9 @@ C_MAX_HEADING = C_HI + N_OBS  # loss of control beyond this |heading error| [rad
 C_SLIP_TAN = C_MAX_HEADING + 1  # tan of the body slip angle limit [-] (inf: never)
 C_MIN_SPEED = C_SLIP_TAN + 1  # stall below this x the reference speed [-] (-inf: never)
 C_LANES = C_MIN_SPEED + 1  # vehicles per block of the step, at most BLOCK [-] (a load balance, no result)
-N_CONFIG = C_LANES + 1
+C_SCALE0 = C_LANES + 1  # the reward scales from here, in SCALED_TERMS order [m, rad, m/s]
+C_SHAPE0 = C_SCALE0 + len(SCALED_TERMS)  # their shapes (SHAPE_*), in the same order
+N_CONFIG = C_SHAPE0 + len(SCALED_TERMS)
 # the step's largest block of vehicles: its body loop is the one the compiler vectorizes, and a
 # block's scratch (a few kB) stays in the L1 cache
 BLOCK = 64

@@ -145,6 +145,10 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     -min(1, |e_lat| / 2 m)^2 (0.6), ``heading`` -(e_psi / pi)^2 (0.1), ``speed``
     -min(1, |e_v| / 5 m/s)^2 (0.1), ``effort`` -|a|^2 / 2 (0.01), ``rate`` -|a - a_prev|_1 / 4,
     the total variation of the normalized action (0.1), and ``alive`` +1 per step (1).
+    ``reward_scales`` sets the three tracking terms' scales (``lateral`` 2 m, ``heading`` pi rad,
+    ``speed`` 5 m/s by default): a smaller scale asks for more precision and saturates sooner;
+    ``reward_shapes`` makes a tracking term ``"absolute"`` (its capped error ratio, not squared:
+    a slope that does not vanish on the path).
     Why: the return of the lateral term is the episode's lateral mean square error, the
     quantity the benchmark ranks; the rate term is its steering total variation; and as the
     alive bonus exceeds the sum of the penalties, every step kept inside the corridor earns more
@@ -176,11 +180,12 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     ``min_speed_ratio`` [-],
     ``randomize`` (None, True, or ``{field: (low, high)}`` sampled
     from ``self.np_random`` at each reset), ``obs_noise`` (std, or ``{field: std}``),
-    ``initial_noise``, ``preview_times``, ``reward_weights``, ``render_mode`` and the scenario's
-    own options (e.g. ``amplitude``, ``radius``, ``speed``, ``points``). ``scenario`` may be a
-    list of names: each reset then draws one (``scenario_weights``; options per name in
-    ``scenario_options={name: {...}}``). See :func:`agv_env.config.default_config` for every key
-    with its unit. Unknown keys or values raise ``ValueError`` naming the valid choices.
+    ``initial_noise``, ``preview_times``, ``reward_weights``, ``reward_scales``, ``reward_shapes``,
+    ``render_mode`` and the scenario's own options (e.g. ``amplitude``, ``radius``, ``speed``,
+    ``points``). ``scenario`` may be a list of names: each reset then draws one
+    (``scenario_weights``; options per name in ``scenario_options={name: {...}}``). See
+    :func:`agv_env.config.default_config` for every key with its unit. Unknown keys or values
+    raise ``ValueError`` naming the valid choices.
 
     Episode length has one source: ``horizon`` [s] (``max_episode_steps`` may shorten it). The ids
     register no step limit of their own, so ``gym.make(id, horizon=30)`` runs 30 s; a

@@ -119,6 +119,11 @@ def test_wrong_action_shape_raises() -> None:
     ({"randomize": {"mass": (2, 1)}}, "low <= high"),
     ({"obs_noise": {"heading": 0.1}}, "valid fields: heading_error"),
     ({"reward_weights": {"comfort": 1.0}}, "valid terms: lateral"),
+    ({"reward_scales": {"effort": 1.0}}, "valid terms: lateral, heading, speed"),
+    ({"reward_scales": {"lateral": 0.0}}, "'lateral'. must be a finite number > 0"),
+    ({"reward_scales": 1.0}, "reward_scales must be a dict"),
+    ({"reward_shapes": {"lateral": "cubic"}}, "valid choices: squared, absolute"),
+    ({"reward_shapes": {"rate": "absolute"}}, "valid terms: lateral, heading, speed"),
     ({"render_mode": "ascii"}, "valid choices: None, human, rgb_array"),
 ])
 @pytest.mark.filterwarnings("ignore:.*render_mode='ascii'")
