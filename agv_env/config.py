@@ -238,10 +238,9 @@ def make_config(kwargs: Mapping[str, Any], external: str | None = None,
                              f"got {cfg['max_slip_angle']!r}")
     if cfg["max_episode_steps"] is not None:
         cfg["max_episode_steps"] = integer("max_episode_steps", cfg["max_episode_steps"], 1)
-    cfg["reward_weights"] = _per_term(cfg, "reward_weights", "weight", L.REWARD_TERMS, finite)
-    cfg["reward_scales"] = _per_term(cfg, "reward_scales", "scale > 0", L.SCALED_TERMS, positive)
-    cfg["reward_shapes"] = _per_term(cfg, "reward_shapes", "shape", L.SCALED_TERMS,
-                                     lambda name, v: choice(name, v, L.REWARD_SHAPES))
+    cfg["reward_weights"] = _per_term(cfg, "reward_weights", "weight", finite)
+    cfg["reward_scales"] = _per_term(cfg, "reward_scales", "scale > 0", positive)
+    cfg["reward_shapes"] = _per_term(cfg, "reward_shapes", "shape", lambda name, v: choice(name, v, L.REWARD_SHAPES))
     noise = dict(default_config()["initial_noise"])
     given = cfg["initial_noise"]
     if isinstance(given, (int, float)) and not isinstance(given, bool):
@@ -263,11 +262,11 @@ def make_config(kwargs: Mapping[str, Any], external: str | None = None,
     return EnvConfig(**own, extras=cfg)
 
 
-def _per_term(cfg: Mapping[str, Any], key: str, what: str, terms: tuple[str, ...],
-              check: Callable[[str, Any], Any]) -> dict[str, Any]:
-    """``default_config()[key]`` (a dict over reward ``terms``) updated by ``cfg[key]``, each value
+def _per_term(cfg: Mapping[str, Any], key: str, what: str, check: Callable[[str, Any], Any]) -> dict[str, Any]:
+    """``default_config()[key]`` (a dict over reward terms) updated by ``cfg[key]``, each value
     checked by ``check(its name, value)``."""
     values = dict(default_config()[key])
+    terms = tuple(values)
     given = cfg[key]
     if not isinstance(given, Mapping):
         raise ValueError(f"{key} must be a dict {{term: {what}}} over {', '.join(terms)}, got {given!r}")

@@ -145,7 +145,7 @@ class TrackingCore:
         c[L.C_SLIP_TAN] = math.inf if cfg["max_slip_angle"] is None else math.tan(cfg["max_slip_angle"])
         c[L.C_MIN_SPEED] = -math.inf if cfg["min_speed_ratio"] is None else cfg["min_speed_ratio"]
         #: the kernel's configuration row (agv_env.layout ``C_*``): mode, tyre model, rates, reward
-        #: weights and scales, preview times, observation bounds, loss-of-control and stall limits
+        #: weights, scales and shapes, preview times, observation bounds, loss-of-control and stall limits
         self.kernel_config = c
         self.P = np.tile(pack_params([self.params], self.dt_sim)[0], (n, 1)) if per_env is None \
             else pack_params(self.nominal, self.dt_sim)

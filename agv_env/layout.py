@@ -126,7 +126,7 @@ N_REWARD = len(REWARD_TERMS)
 REWARD_INDEX: dict[str, int] = {name: i for i, name in enumerate(REWARD_TERMS)}
 W_LAT, W_HEAD, W_SPEED = REWARD_INDEX["lateral"], REWARD_INDEX["heading"], REWARD_INDEX["speed"]
 W_EFFORT, W_RATE, W_ALIVE = REWARD_INDEX["effort"], REWARD_INDEX["rate"], REWARD_INDEX["alive"]
-# each tracking term is its error over a scale, squared, capped at 1, so every term lies in
+# each tracking term is its error over a scale, capped at 1 and squared (or not: reward_shapes), so every term lies in
 # [-weight, 0] and a step kept on the path is always worth more than leaving it (see core.py); the
 # scales are the same in every scenario, so a reward means the same on every path of a mix. These
 # are the defaults of the ``reward_scales`` key (agv_env.config), in SCALED_TERMS order
@@ -137,7 +137,7 @@ SCALED_TERMS: tuple[str, ...] = ("lateral", "heading", "speed")
 # ``reward_shapes``: a tracking term's error ratio squared (the default) or as it is, whose slope
 # does not vanish at zero error
 REWARD_SHAPES: tuple[str, ...] = ("squared", "absolute")
-SHAPE_SQUARED, SHAPE_ABSOLUTE = 0, 1
+SHAPE_ABSOLUTE = REWARD_SHAPES.index("absolute")  # the kernel's code of a shape is its index here
 assert SCALED_TERMS == REWARD_TERMS[:len(SCALED_TERMS)]  # the kernel indexes a term's scale by its W_*
 # output row out[i, :]: the info fields, then the reward terms, the reward, and why the vehicle
 # terminated at the step (its index in TERMINATIONS, 0 while it goes on), which the kernel decides
