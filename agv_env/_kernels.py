@@ -9,9 +9,10 @@ single env with that module never does). With ``NUMBA_DISABLE_JIT=1`` the same s
 the interpreter; the tests use that as the plain reference implementation of the fast path.
 
 No ``fastmath``: speed must not change results. The layout of the work (docs/performance.md#kernel):
-vehicles go in blocks of BLOCK; per physics step each vehicle's motors run scalar (their current
-limit is branches), then the body of the whole block runs as one loop that the compiler vectorizes
-(AVX) from a structure-of-arrays scratch, with the arctangent, sine and cosine of
+vehicles go in blocks of BLOCK; per physics step the block's motors run first (their common cases,
+inside the current limit or held at it, in one vectorized pass; the phase switches scalar, per
+vehicle), then the body of the whole block runs as one loop that the compiler vectorizes (AVX) from
+a structure-of-arrays scratch, with the arctangent, sine and cosine of
 :mod:`agv_env.vecmath` (plain arithmetic, no library call); the motors' constants are computed
 once per vehicle (:func:`agv_env.dynamics.motor_constants`); per-vehicle code indexes the 2-D
 arrays instead of taking row views (a view costs two atomic reference counts). ``error_model=
@@ -30,7 +31,15 @@ from numba import njit, prange
 from agv_env import layout as L
 from agv_env import roads as R
 from agv_env import vecmath as VM
-from agv_env.actuators import action_to_inputs, motor_step, resistance_force, steady_drive, zoh_stays_inside
+from agv_env.actuators import (
+    action_to_inputs,
+    held_phase,
+    motor_step,
+    resistance_force,
+    steady_drive,
+    zoh_settled_inside,
+    zoh_stays_inside,
+)
 from agv_env.dynamics import TAU_KIN, V_KIN_HIGH, V_KIN_LOW
 from agv_env.layout import (
     BLOCK,
@@ -162,6 +171,18 @@ BODY_ROWS = 18
 # and the running sum of the stages' derivatives
 K_PSI, K_VY, K_R = 5, 6, 7
 K_SUM = 8  # 5 rows
+# the motors' scratch of a block (rows of BLOCK lanes, see motors_block): each motor's constants,
+# gathered once per control step, then per physics step the motors' states, voltages and load
+# (a motor's rows from its first: its zero-order hold, up to three rows of four coefficients, then
+# C_IMAX .. C_PHI2)
+(C_A0, C_IMAX, C_R, C_KB, C_FRIC, C_REAL, C_DEN, C_M11, C_A12, C_INVQ, C_DECAY, C_EP, C_EM, C_J, C_PHI1,
+ C_PHI2) = 0, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26
+MS, MD = 0, 27  # first row of the steering and of the drive motor's constants
+X_SC, X_SW, X_STH, X_US, X_DC, X_DW, X_UD, X_LOAD = 54, 55, 56, 57, 58, 59, 60, 61
+MOTOR_ROWS = 62
+# rows of its results: whether the lane's fast path answered, and the new states
+Y_SOK, Y_SC, Y_SW, Y_STH, Y_DOK, Y_DC, Y_DW = 0, 1, 2, 3, 4, 5, 6
+MOTOR_OUT_ROWS = 7
 
 
 # ---------------------------------------------------------------------------------------------
@@ -310,6 +331,19 @@ def body_block(tyre, src, dst, m, dt):  # type: ignore[no-untyped-def]
 # taken when the current provably stays inside the limit over the step.
 # ---------------------------------------------------------------------------------------------
 @_inline
+def steering_stop(P, S, i, c_n, w_n, th_n):  # type: ignore[no-untyped-def]
+    """Write the steering motor's new state, the rack's inelastic stop applied."""
+    th_max = P[i, P_DMAX] * P[i, P_SN]
+    if th_n > th_max:
+        th_n = th_max
+        w_n = VM.fmin(w_n, 0.0)
+    elif th_n < -th_max:
+        th_n = -th_max
+        w_n = VM.fmax(w_n, 0.0)
+    S[i, S_SI], S[i, S_SW], S[i, S_STH] = c_n, w_n, th_n
+
+
+@_inline
 def steering_motor_substep(P, S, i, u, dt):  # type: ignore[no-untyped-def]
     c, w, th = S[i, S_SI], S[i, S_SW], S[i, S_STH]
     imax = P[i, P_SI]
@@ -325,14 +359,7 @@ def steering_motor_substep(P, S, i, u, dt):  # type: ignore[no-untyped-def]
     if not fast:
         c_n, w_n, dth = motor_step(P, i, P_SMC, c, w, u, 0.0, r, kb, P[i, P_SJ], P[i, P_SB], imax, dt)
         th_n = th + dth
-    th_max = P[i, P_DMAX] * P[i, P_SN]
-    if th_n > th_max:  # inelastic stop
-        th_n = th_max
-        w_n = VM.fmin(w_n, 0.0)
-    elif th_n < -th_max:
-        th_n = -th_max
-        w_n = VM.fmax(w_n, 0.0)
-    S[i, S_SI], S[i, S_SW], S[i, S_STH] = c_n, w_n, th_n
+    steering_stop(P, S, i, c_n, w_n, th_n)
 
 
 @_inline
@@ -342,9 +369,10 @@ def drive_load_torque(P, i, vx):  # type: ignore[no-untyped-def]
 
 
 @_inline
-def drive_motor_substep(P, S, i, u, dt):  # type: ignore[no-untyped-def]
+def drive_motor_substep(P, S, i, u, load, dt):  # type: ignore[no-untyped-def]
+    """The drive motor over a physics step, ``load`` (:func:`drive_load_torque` at the step's
+    start) held over it."""
     c, w = S[i, S_DI], S[i, S_DW]
-    load = drive_load_torque(P, i, S[i, S_VX])  # held over the physics step
     imax = P[i, P_DI]
     r, kb = P[i, P_DR], P[i, P_DKB]
     if P[i, P_DREAL] == 1.0 and abs(c) < imax * (1.0 - 1e-12):
@@ -358,6 +386,126 @@ def drive_motor_substep(P, S, i, u, dt):  # type: ignore[no-untyped-def]
     c_n, w_n, _ = motor_step(P, i, P_DMC, c, w, u, load, r, kb, P[i, P_DJ], P[i, P_DB], imax, dt)
     S[i, S_DI] = c_n
     S[i, S_DW] = w_n
+
+
+@_inline
+def _put_motor(P, i, x, j, base, mc, imax, r, kb, fric, real, inertia):  # type: ignore[no-untyped-def]
+    """One motor's constants C_IMAX .. C_PHI2 of vehicle i into lane j of the motors' scratch,
+    from row ``base`` (its hold's coefficients are put by :func:`put_motor_constants`)."""
+    x[(base + C_IMAX) * BLOCK + j], x[(base + C_R) * BLOCK + j] = P[i, imax], P[i, r]
+    x[(base + C_KB) * BLOCK + j], x[(base + C_FRIC) * BLOCK + j] = P[i, kb], P[i, fric]
+    x[(base + C_REAL) * BLOCK + j], x[(base + C_J) * BLOCK + j] = P[i, real], P[i, inertia]
+    x[(base + C_DEN) * BLOCK + j], x[(base + C_M11) * BLOCK + j] = P[i, mc + L.MC_DEN], P[i, mc + L.MC_M11]
+    x[(base + C_A12) * BLOCK + j], x[(base + C_INVQ) * BLOCK + j] = P[i, mc + L.MC_A12], P[i, mc + L.MC_INVQ]
+    x[(base + C_DECAY) * BLOCK + j] = P[i, mc + L.MC_DECAY]
+    x[(base + C_EP) * BLOCK + j], x[(base + C_EM) * BLOCK + j] = P[i, mc + L.MC_EP], P[i, mc + L.MC_EM]
+    x[(base + C_PHI1) * BLOCK + j], x[(base + C_PHI2) * BLOCK + j] = P[i, mc + L.MC_PHI1], P[i, mc + L.MC_PHI2]
+
+
+@_jit
+def put_motor_constants(P, lo, m, x):  # type: ignore[no-untyped-def]
+    """Both motors' constants of vehicles lo .. lo + m - 1 into the motors' scratch ``x``: each
+    row of a hold as four coefficients (steering: Ad's row over (i, w, theta), then Bd; drive:
+    Ad's row over (i, w), Bd, Ed), then the C_* constants."""
+    for j in range(m):
+        i = lo + j
+        for k in range(3):
+            for c in range(3):
+                x[(MS + 4 * k + c) * BLOCK + j] = P[i, P_SAD + 3 * k + c]
+            x[(MS + 4 * k + 3) * BLOCK + j] = P[i, P_SBD + k]
+        for k in range(2):
+            x[(MD + 4 * k) * BLOCK + j], x[(MD + 4 * k + 1) * BLOCK + j] = P[i, P_DAD + 2 * k], P[i, P_DAD + 2 * k + 1]
+            x[(MD + 4 * k + 2) * BLOCK + j], x[(MD + 4 * k + 3) * BLOCK + j] = P[i, P_DBD + k], P[i, P_DED + k]
+        _put_motor(P, i, x, j, MS, P_SMC, P_SI, P_SR, P_SKB, P_SB, P_SREAL, P_SJ)
+        _put_motor(P, i, x, j, MD, P_DMC, P_DI, P_DR, P_DKB, P_DB, P_DREAL, P_DJ)
+
+
+@_inline
+def _fast_motor(x, j, base, c, w, c_n, w_n, u, load, h):  # type: ignore[no-untyped-def]
+    """The two common cases of one motor's physics step, without a branch: whether the
+    unconstrained step provably stays inside the limit (the cheap tests of
+    :func:`agv_env.actuators.zoh_stays_inside`; its extremum test is left to the scalar path), and
+    whether the driver holds the current at its limit over the whole step (the first phase of
+    :func:`agv_env.actuators.motor_step` when it spans the step); the latter's current, speed and
+    angle increment, as motor_step computes them (the same bits)."""
+    imax, r, kb = x[(base + C_IMAX) * BLOCK + j], x[(base + C_R) * BLOCK + j], x[(base + C_KB) * BLOCK + j]
+    fric = x[(base + C_FRIC) * BLOCK + j]
+    inside = (x[(base + C_REAL) * BLOCK + j] == 1.0) & (abs(c) < imax * (1.0 - 1e-12))
+    zoh = inside & zoh_settled_inside(
+        c, w, c_n, w_n, u, load, r, kb, fric, imax, x[(base + C_DEN) * BLOCK + j], x[(base + C_M11) * BLOCK + j],
+        x[(base + C_A12) * BLOCK + j], x[(base + C_INVQ) * BLOCK + j], x[(base + C_DECAY) * BLOCK + j],
+        x[(base + C_EP) * BLOCK + j], x[(base + C_EM) * BLOCK + j])
+    sat, accel, _, ends = held_phase(VM.clip(c, -imax, imax), w, u, load, r, kb, x[(base + C_J) * BLOCK + j], fric,
+                                     imax, imax * (1.0 - 1e-12), h)
+    held = (sat != 0.0) & (not ends)
+    # motor_step's phase over the whole step: th += w h + accel phi2 from th = 0, w += accel phi1
+    dth = 0.0 + (w * h + accel * x[(base + C_PHI2) * BLOCK + j])
+    return zoh, held, sat * imax, w + accel * x[(base + C_PHI1) * BLOCK + j], dth
+
+
+@_inline
+def _hold_row(x, j, row, v0, v1, v2, v3):  # type: ignore[no-untyped-def]
+    """One row of a motor's zero-order hold from its four coefficients at rows row .. row + 3."""
+    return (x[row * BLOCK + j] * v0 + x[(row + 1) * BLOCK + j] * v1 + x[(row + 2) * BLOCK + j] * v2
+            + x[(row + 3) * BLOCK + j] * v3)
+
+
+@_inline
+def _put_result(y, j, row, zoh, held, c_n, w_n, i_s, w_s):  # type: ignore[no-untyped-def]
+    """Whether a motor's fast path answered (row), and its current and speed (the next two)."""
+    y[row * BLOCK + j] = 1.0 if zoh | held else 0.0
+    y[(row + 1) * BLOCK + j] = c_n if zoh else i_s
+    y[(row + 2) * BLOCK + j] = w_n if zoh else w_s
+
+
+@_inline
+def _motor_lanes(x, y, n, h):  # type: ignore[no-untyped-def]
+    """:func:`_fast_motor` of both motors over lanes 0 .. n - 1, into the results ``y``: the loop
+    that the compiler vectorizes (no call, no branch). The holds' rows in the scalar code's order:
+    steering Ad (i, w, theta) then Bd u, drive Ad (i, w), Bd u, then Ed T_load."""
+    for j in range(n):
+        c, w, th, u = x[X_SC * BLOCK + j], x[X_SW * BLOCK + j], x[X_STH * BLOCK + j], x[X_US * BLOCK + j]
+        c_n, w_n = _hold_row(x, j, MS, c, w, th, u), _hold_row(x, j, MS + 4, c, w, th, u)
+        zoh, held, i_s, w_s, dth = _fast_motor(x, j, MS, c, w, c_n, w_n, u, 0.0, h)
+        _put_result(y, j, Y_SOK, zoh, held, c_n, w_n, i_s, w_s)
+        y[Y_STH * BLOCK + j] = _hold_row(x, j, MS + 8, c, w, th, u) if zoh else th + dth
+        c, w, u, load = x[X_DC * BLOCK + j], x[X_DW * BLOCK + j], x[X_UD * BLOCK + j], x[X_LOAD * BLOCK + j]
+        c_n, w_n = _hold_row(x, j, MD, c, w, u, load), _hold_row(x, j, MD + 4, c, w, u, load)
+        zoh, held, i_s, w_s, _ = _fast_motor(x, j, MD, c, w, c_n, w_n, u, load, h)
+        _put_result(y, j, Y_DOK, zoh, held, c_n, w_n, i_s, w_s)
+
+
+@_jit
+def motors_block(P, S, skip, lo, m, x, y, dt):  # type: ignore[no-untyped-def]
+    """Both motors of vehicles lo .. lo + m - 1 (those not in ``skip``) over one physics step at
+    their voltages S_US, S_UD; ``x`` holds their constants (:func:`put_motor_constants`).
+
+    The common cases (the current inside the limit over the step, or at it over the whole step)
+    of every lane in one vectorized pass (:func:`_motor_lanes`); the lanes that pass did not
+    settle (a phase switch inside the step, the extremum test) take the scalar
+    :func:`steering_motor_substep` / :func:`drive_motor_substep` from the same start."""
+    for j in range(m):
+        i = lo + j
+        x[X_SC * BLOCK + j], x[X_SW * BLOCK + j], x[X_STH * BLOCK + j] = S[i, S_SI], S[i, S_SW], S[i, S_STH]
+        x[X_DC * BLOCK + j], x[X_DW * BLOCK + j] = S[i, S_DI], S[i, S_DW]
+        x[X_US * BLOCK + j], x[X_UD * BLOCK + j] = S[i, S_US], S[i, S_UD]
+        x[X_LOAD * BLOCK + j] = drive_load_torque(P, i, S[i, S_VX])  # held over the physics step
+    if m == BLOCK:
+        _motor_lanes(x, y, BLOCK, dt)
+    else:
+        _motor_lanes(x, y, m, dt)
+    for j in range(m):
+        i = lo + j
+        if skip[i]:
+            continue
+        if y[Y_SOK * BLOCK + j] == 1.0:
+            steering_stop(P, S, i, y[Y_SC * BLOCK + j], y[Y_SW * BLOCK + j], y[Y_STH * BLOCK + j])
+        else:
+            steering_motor_substep(P, S, i, S[i, S_US], dt)
+        if y[Y_DOK * BLOCK + j] == 1.0:
+            S[i, S_DI], S[i, S_DW] = y[Y_DC * BLOCK + j], y[Y_DW * BLOCK + j]
+        else:
+            drive_motor_substep(P, S, i, S[i, S_UD], x[X_LOAD * BLOCK + j], dt)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -513,12 +661,12 @@ def observe_one(i, S, bank, meta, cfg, obs, out):  # type: ignore[no-untyped-def
 # One control step for a block of vehicles
 # ---------------------------------------------------------------------------------------------
 @_jit
-def advance_block(S, P, cfg, action, skip, lo, m, src, dst):  # type: ignore[no-untyped-def]
+def advance_block(S, P, cfg, action, skip, lo, m, src, dst, mx, my):  # type: ignore[no-untyped-def]
     """Apply the normalized actions (clipped to [-1, 1]) to vehicles lo .. lo + m - 1 (those not
-    in ``skip``) for one control period: per physics step the motors of each vehicle (scalar: the
-    current limit branches), then the body of all (:func:`body_block`, vectorized). The body
-    states live in the block's scratch ``src`` over the physics steps (the motors do not read
-    them) and go back to S at the end."""
+    in ``skip``) for one control period: per physics step the motors of all (:func:`motors_block`,
+    their constants gathered into the scratch ``mx`` once; results in ``my``), then the body of
+    all (:func:`body_block`, vectorized). The body states live in the block's scratch ``src`` over
+    the physics steps (the motors do not read them) and go back to S at the end."""
     mode = int(cfg[C_MODE])
     tyre = int(cfg[C_TYRE])
     nsub = int(cfg[C_NSUB])
@@ -538,7 +686,15 @@ def advance_block(S, P, cfg, action, skip, lo, m, src, dst):  # type: ignore[no-
         if mode == MODE_IDEAL:  # us: road-wheel angle, ud: acceleration, applied at once
             S[i, S_DRATE] = (us - S[i, S_DELTA]) / cfg[C_DTCTRL]
             S[i, S_DELTA] = us
+    if mode != MODE_IDEAL:
+        put_motor_constants(P, lo, m, mx)
     for _ in range(nsub):
+        if mode != MODE_IDEAL:
+            for j in range(m):  # the actuator outputs at the step's start
+                i = lo + j
+                src[B_D0 * BLOCK + j] = S[i, S_STH] * (1.0 / P[i, P_SN])
+                src[B_V0 * BLOCK + j] = S[i, S_VX]
+            motors_block(P, S, skip, lo, m, mx, my, dt)
         for j in range(m):
             i = lo + j
             if skip[i]:  # a lane that moves nothing: its results are not written back
@@ -550,18 +706,13 @@ def advance_block(S, P, cfg, action, skip, lo, m, src, dst):  # type: ignore[no-
                 v_top = P[i, P_DV] / P[i, P_DKB] * P[i, P_RW] / P[i, P_DN]
                 vx0 = S[i, S_VX]
                 vx1 = VM.clip(vx0 + S[i, S_UD] * dt, -v_top, v_top)
-                delta0 = delta1 = S[i, S_US]
+                src[B_D0 * BLOCK + j] = src[B_D1 * BLOCK + j] = S[i, S_US]
+                src[B_V0 * BLOCK + j] = vx0
             else:
-                inv_ns = 1.0 / P[i, P_SN]
-                delta0 = S[i, S_STH] * inv_ns
-                vx0 = S[i, S_VX]
-                steering_motor_substep(P, S, i, S[i, S_US], dt)
-                drive_motor_substep(P, S, i, S[i, S_UD], dt)
-                delta1 = S[i, S_STH] * inv_ns
+                src[B_D1 * BLOCK + j] = S[i, S_STH] * (1.0 / P[i, P_SN])
                 vx1 = S[i, S_DW] * (P[i, P_RW] / P[i, P_DN])
             S[i, S_VX] = vx1
-            src[B_D0 * BLOCK + j], src[B_D1 * BLOCK + j] = delta0, delta1
-            src[B_V0 * BLOCK + j], src[B_V1 * BLOCK + j] = vx0, vx1
+            src[B_V1 * BLOCK + j] = vx1
         body_block(tyre, src, dst, m, dt)
     for j in range(m):
         i = lo + j
@@ -655,10 +806,13 @@ def _step_impl(state, params, bank, meta, cfg, action, skip, obs, out, flags):  
     for b in prange(nblocks):
         lo = b * lanes
         m = min(lanes, n - lo)
-        scratch = np.empty(2 * BODY_ROWS * BLOCK)  # one allocation: a step of one vehicle feels it
+        # one allocation: a step of one vehicle feels it
+        scratch = np.empty((2 * BODY_ROWS + MOTOR_ROWS + MOTOR_OUT_ROWS) * BLOCK)
         src = scratch[:BODY_ROWS * BLOCK]
-        dst = scratch[BODY_ROWS * BLOCK:]
-        advance_block(state, params, cfg, action, skip, lo, m, src, dst)
+        dst = scratch[BODY_ROWS * BLOCK:2 * BODY_ROWS * BLOCK]
+        mx = scratch[2 * BODY_ROWS * BLOCK:(2 * BODY_ROWS + MOTOR_ROWS) * BLOCK]
+        my = scratch[(2 * BODY_ROWS + MOTOR_ROWS) * BLOCK:]
+        advance_block(state, params, cfg, action, skip, lo, m, src, dst, mx, my)
         for i in range(lo, lo + m):
             if not skip[i]:
                 finish_one(i, state, bank, meta, cfg, action, obs, out, flags)

@@ -26,6 +26,7 @@ from agv_env import vecmath as VM
 from agv_env.params import GRAVITY
 
 _jit = njit(cache=True, nogil=True, error_model="numpy")
+_inline = njit(inline="always", cache=True, nogil=True, error_model="numpy")
 
 _LIMIT_TOL = 1e-12  # relative: a current this close to the limit counts as at the limit
 _MAX_PHASES = 64  # phase switches handled within one physics step (a handful in practice)
@@ -37,10 +38,12 @@ __all__ = [
     "demands_to_action",
     "drive_current_voltage",
     "force_limit",
+    "held_phase",
     "motor_step",
     "resistance_force",
     "steady_drive",
     "steer_servo_voltage",
+    "zoh_settled_inside",
     "zoh_stays_inside",
 ]
 
@@ -161,6 +164,24 @@ def _phi(k, tau):  # type: ignore[no-untyped-def]
     return -e / k, (x + e) / (k * k)
 
 
+@_inline
+def held_phase(i, w, u, load, resistance, kb, inertia, friction, imax, lim_in, rem):  # type: ignore[no-untyped-def]
+    """Whether the driver holds the current at its limit from current i and speed w: ``sat``
+    (+1 or -1 at the limit, 0 if not), the speed's slope w' there ``accel`` [rad/s^2] (|w'| only
+    decays), the speed change that ends the phase ``target`` [rad/s] (when kb w reaches u - R i),
+    and whether that end may come within ``rem`` seconds. Without a branch: the vectorized motor
+    pass of the kernels calls it too."""
+    margin = u - resistance * i - kb * w  # L i' if the driver applied u
+    up = (i >= lim_in) & (margin > 0.0)
+    down = (i <= -lim_in) & (margin < 0.0)
+    sat = 1.0 if up else (-1.0 if down else 0.0)
+    i_s = sat * imax
+    accel = (kb * i_s - load - friction * w) / inertia
+    target = (u - resistance * i_s) / kb - w
+    ends = (accel != 0.0) & (target / accel > 0.0) & (abs(target) <= abs(accel) * rem)
+    return sat, accel, target, ends
+
+
 @_jit
 def motor_step(P, row, m, i, w, u, load, resistance, kb, inertia, friction, imax, h):  # type: ignore[no-untyped-def]
     """Exact solution of the current-limited DC motor over ``h`` seconds of constant voltage
@@ -189,19 +210,12 @@ def motor_step(P, row, m, i, w, u, load, resistance, kb, inertia, friction, imax
         rem = h - t
         if rem <= 0.0:
             break
-        margin = u - resistance * i - kb * w  # L i' if the driver applied u
-        sat = 0.0
-        if i >= lim_in and margin > 0.0:
-            sat = 1.0
-        elif i <= -lim_in and margin < 0.0:
-            sat = -1.0
+        sat, accel, target, ends = held_phase(i, w, u, load, resistance, kb, inertia, friction, imax, lim_in, rem)
         if sat != 0.0:
             # current-driven: J w' = kb i - b w - T; leaves the limit when kb w reaches u - R i
             i = sat * imax
-            accel = (kb * i - load - friction * w) / inertia  # w' now [rad/s^2]; |w'| only decays
-            target = (u - resistance * i) / kb - w  # speed change that ends the phase
             tau = math.inf
-            if accel != 0.0 and target / accel > 0.0 and abs(target) <= abs(accel) * rem:
+            if ends:
                 z = k * target / accel  # phi1(tau) = target / accel
                 if z < 1.0:
                     tau = -math.log1p(-z) / k if k > 0.0 else target / accel
@@ -261,6 +275,28 @@ def motor_step(P, row, m, i, w, u, load, resistance, kb, inertia, friction, imax
     return i, w, th
 
 
+@_inline
+def zoh_settled_inside(i, w, i_n, w_n, u, load, resistance, kb, friction, imax, den, m11, a12, invq, decay, ep,
+                       em):  # type: ignore[no-untyped-def]
+    """The cheap tests of :func:`zoh_stays_inside` (both motor modes real): True if they prove the
+    step stayed inside the limit (inside at its end, and monotone or inside the bound), False if
+    they do not (then the step left the limit or the extremum test decides). Without a branch:
+    the vectorized motor pass of the kernels calls it too."""
+    monotone = (u - resistance * i - kb * w) * (u - resistance * i_n - kb * w_n) >= 0.0
+    i_ss = (friction * u + kb * load) / den
+    y0 = i - i_ss
+    y1 = w - (kb * u - resistance * load) / den
+    mix = (m11 * y0 + a12 * y1) * invq
+    alpha = 0.5 * (y0 + mix)
+    beta = 0.5 * (y0 - mix)
+    ae = alpha * ep
+    be = beta * em
+    inner = imax * (1.0 - 1e-9)
+    bound = ((decay == 1.0) & (i_ss + VM.fmax(alpha, ae) + VM.fmax(beta, be) <= inner)
+             & (i_ss + VM.fmin(alpha, ae) + VM.fmin(beta, be) >= -inner))
+    return (abs(i_n) <= imax) & (monotone | bound)
+
+
 @_jit
 def zoh_stays_inside(P, row, m, i, w, i_n, w_n, u, load, resistance, kb, friction, imax, h):  # type: ignore[no-untyped-def]
     """Whether the unconstrained step from current i to i_n (speed w to w_n), starting inside the
@@ -269,25 +305,23 @@ def zoh_stays_inside(P, row, m, i, w, i_n, w_n, u, load, resistance, kb, frictio
 
     For real modes the current's slope has at most one zero: inside at both ends with the slope
     of one sign at both means monotone, hence inside. Otherwise a bound decides most steps without
-    a transcendental: with both modes decaying, i(t) - i_ss = alpha e^{(s+q) t} + beta e^{(s-q) t}
-    never exceeds |alpha| + |beta| (kept 1e-9 inside the limit, so the answer is the one the exact
-    test would give); failing that, the one extremum is checked in closed form. (Complex modes do
-    not come here: they always take :func:`motor_step`.)
+    a transcendental: i(t) - i_ss = alpha e^{(s+q) t} + beta e^{(s-q) t}, and over the step each
+    mode lies between its value at the start and its value at the end (alpha and alpha e^{(s+q) h},
+    the factors precomputed), so the current lies in the sum of the two intervals; that interval
+    kept 1e-9 inside the limit means the answer is the one the exact test would give. Failing that,
+    the one extremum is checked in closed form. (Complex modes do not come here: they always take
+    :func:`motor_step`.)
     """
     if abs(i_n) > imax:
         return False
-    if (u - resistance * i - kb * w) * (u - resistance * i_n - kb * w_n) >= 0.0:
-        return True
     den = P[row, m + L.MC_DEN]
-    i_ss = (friction * u + kb * load) / den
-    w_ss = (kb * u - resistance * load) / den
-    y0 = i - i_ss
-    y1 = w - w_ss
     m11, a12 = P[row, m + L.MC_M11], P[row, m + L.MC_A12]
-    if P[row, m + L.MC_DECAY] == 1.0:
-        mix = (m11 * y0 + a12 * y1) * P[row, m + L.MC_INVQ]
-        if abs(i_ss) + 0.5 * (abs(y0 + mix) + abs(y0 - mix)) <= imax * (1.0 - 1e-9):
-            return True
+    if zoh_settled_inside(i, w, i_n, w_n, u, load, resistance, kb, friction, imax, den, m11, a12,
+                          P[row, m + L.MC_INVQ], P[row, m + L.MC_DECAY], P[row, m + L.MC_EP], P[row, m + L.MC_EM]):
+        return True
+    i_ss = (friction * u + kb * load) / den
+    y0 = i - i_ss
+    y1 = w - (kb * u - resistance * load) / den
     s, d2, q = P[row, m + L.MC_S], P[row, m + L.MC_D2], P[row, m + L.MC_Q]
     a11, a21, a22 = P[row, m + L.MC_A11], P[row, m + L.MC_A21], P[row, m + L.MC_A22]
     te = _first_extremum(m11, d2, q, a11, a12, a21, a22, y0, y1, 0.0)

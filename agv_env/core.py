@@ -288,8 +288,9 @@ class TrackingCore:
         ``"loss_of_control"`` (heading error or body slip angle beyond its limit), ``"stall"`` (speed
         below ``min_speed_ratio`` of the reference speed), or ``""`` (it did not): the first of the
         kernel's tests, in that order, that ended the episode, as the kernel recorded it."""
-        rows = np.arange(self.num_envs) if rows is None else np.asarray(rows, dtype=np.int64)
-        return _REASONS[self.out[rows, L.OUT_TERMINATION].astype(np.int64)]
+        codes = self.out[:, L.OUT_TERMINATION] if rows is None else self.out[np.asarray(rows, dtype=np.int64),
+                                                                               L.OUT_TERMINATION]
+        return _REASONS.take(codes.astype(np.intp))
 
     def termination(self, row: int) -> str:
         """:meth:`terminations` of one vehicle."""

@@ -184,6 +184,7 @@ def motor_constants(resistance: float, inductance: float, kb: float, inertia: fl
     q = math.sqrt(abs(d2))
     det = a11 * a22 - a12 * a21
     k = friction / inertia
+    ep = em = 0.0
     if d2 > 0.0:  # as actuators._free at tau = h
         ep = math.exp((s + q) * h)
         em = math.exp((s - q) * h)
@@ -209,6 +210,7 @@ def motor_constants(resistance: float, inductance: float, kb: float, inertia: fl
     out[L.MC_S], out[L.MC_M11], out[L.MC_D2], out[L.MC_Q], out[L.MC_DET], out[L.MC_K] = s, m11, d2, q, det, k
     out[L.MC_CH], out[L.MC_GH], out[L.MC_PHI1], out[L.MC_PHI2] = c, g, phi1, phi2
     out[L.MC_INVQ], out[L.MC_DECAY] = (1.0 / q if real else 0.0), decay
+    out[L.MC_EP], out[L.MC_EM] = ep, em
     return out
 
 

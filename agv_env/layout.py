@@ -47,8 +47,9 @@ MC_DET, MC_K = 9, 10  # det A, b / J [1/s]
 MC_CH, MC_GH = 11, 12  # e^{A h} = e^{s h} (c I + g (A - s I)) over one physics step h: c and g
 MC_PHI1, MC_PHI2 = 13, 14  # the current-driven phase's (1 - e^{-k h}) / k and (k h - 1 + e^{-k h}) / k^2
 MC_INVQ = 15  # 1 / q (real modes), for the cheap bound on the current over a step
-MC_DECAY = 16  # 1 if both modes are real and none grows: |i(t) - i_ss| <= |alpha| + |beta| on t >= 0
-N_MC = 17
+MC_DECAY = 16  # 1 if both modes are real and none grows (the bound's modes move toward 0 over a step)
+MC_EP, MC_EM = 17, 18  # real modes: e^{(s + q) h} and e^{(s - q) h}, each mode's factor over a whole step
+N_MC = 19
 P_SMC = P_DREAL + 1
 P_DMC = P_SMC + N_MC
 N_PARAMS = P_DMC + N_MC

@@ -7,7 +7,8 @@ actions, in ns per env-step per core (one numba thread; one env-step = two physi
 - body: the vectorized RK4 of the bicycle (:func:`agv_env._kernels.body_block`, with the gather of
   the vehicles' constants and states into its scratch);
 - motors, limit idle: both motors from states and voltages that keep the current inside the
-  limit (the zero-order hold and the test that it stayed inside);
+  limit (:func:`agv_env._kernels.motors_block`, with the gather of the constants, states and
+  voltages: the zero-order hold and the test that it stayed inside);
 - motors at the limit: both motors switched limit to limit every step (full voltage, sign
   flipped): current-driven phases, their ends, the crossings of the limit;
 - observation and reward: projection on the reference, observation, info, reward terms, flags;
@@ -54,14 +55,18 @@ def _jit_pieces() -> dict[str, Any]:
 
     @njit(error_model="numpy")
     def motors(S, P, A, dt, reps, flip):  # type: ignore[no-untyped-def]
+        x = np.zeros(K.MOTOR_ROWS * K.BLOCK)
+        y = np.zeros(K.MOTOR_OUT_ROWS * K.BLOCK)
+        skip = np.zeros(S.shape[0], dtype=np.bool_)
         sign = 1.0
         for _ in range(reps):
-            for i in range(S.shape[0]):
-                us, ud = action_to_inputs(L.MODE_VOLTAGE, P, i, sign * A[i, 0], sign * A[i, 1], S[i, L.S_DELTA],
-                                          S[i, L.S_DRATE], S[i, L.S_VX])
+            for lo in range(0, S.shape[0] - K.BLOCK + 1, K.BLOCK):
+                K.put_motor_constants(P, lo, K.BLOCK, x)
+                for i in range(lo, lo + K.BLOCK):
+                    S[i, L.S_US], S[i, L.S_UD] = action_to_inputs(L.MODE_VOLTAGE, P, i, sign * A[i, 0], sign * A[i, 1],
+                                                                  S[i, L.S_DELTA], S[i, L.S_DRATE], S[i, L.S_VX])
                 for _ in range(2):
-                    K.steering_motor_substep(P, S, i, us, dt)
-                    K.drive_motor_substep(P, S, i, ud, dt)
+                    K.motors_block(P, S, skip, lo, K.BLOCK, x, y, dt)
             if flip:
                 sign = -sign
 

@@ -129,6 +129,134 @@ def test_motor_constants_are_what_the_kernel_computed_on_every_step() -> None:
             assert c[L.MC_DECAY] == (1.0 if d2 > 0 and s + q <= 0 else 0.0)
 
 
+def test_the_zero_order_hold_check_answers_as_the_exact_test() -> None:
+    """actuators.zoh_stays_inside (its interval bound settles most steps without a transcendental)
+    gives 0.2.0's exact answer (the current's one extremum in closed form) on 20,000 random steps
+    of each motor of the thesis vehicle, perturbed ones and a larger step, from currents anywhere
+    inside the limit and up to it, voltages to full scale and beyond, with and without load; and
+    of the steps whose current's slope changes sign, the bound settles more than 1.5x as many as
+    the |i_ss| + |alpha| + |beta| bound it replaced (about 2.3x on these draws)."""
+    from agv_env import actuators as A
+    from agv_env import layout as L
+    from agv_env.dynamics import pack_params
+    from agv_env.params import VehicleParams
+
+    reference = importlib.import_module("kernels_v020.actuators")
+    rng = np.random.default_rng(11)
+    vehicles = [VehicleParams.preset("thesis"), VehicleParams.preset("thesis_perturbed")]
+    settled = settled_before = undecided = 0
+    for dt in (0.005, 0.01):
+        P = pack_params(vehicles, dt)
+        for row, v in enumerate(vehicles):
+            motors = ((v.steering, L.P_SMC, L.P_SAD, L.P_SBD), (v.drive, L.P_DMC, L.P_DAD, L.P_DBD))
+            for motor, m, col_a, col_b in motors:
+                steer = m == L.P_SMC
+                imax, kb, res = motor.max_current, motor.torque_constant, motor.resistance
+                inertia = motor.inertia if steer else P[row, L.P_DJ]
+                fric = motor.viscous_friction
+                n = 20_000
+                i0 = imax * rng.uniform(-1.0, 1.0, n) ** 3 * (1.0 - 1e-12)
+                i0[: n // 10] = np.sign(i0[: n // 10]) * imax * (1.0 - 1e-12) * (1.0 - rng.uniform(0, 1e-6, n // 10))
+                w_top = motor.max_voltage / kb
+                w0 = w_top * rng.uniform(-1.2, 1.2, n)
+                u = motor.max_voltage * rng.uniform(-1.5, 1.5, n)
+                load = 0.0 if steer else 1.0
+                loads = load * kb * imax * rng.uniform(-0.5, 0.5, n)
+                for k in range(n):
+                    a = P[row, col_a:col_a + (9 if steer else 4)]
+                    b = P[row, col_b:col_b + (3 if steer else 2)]
+                    if steer:
+                        i_n = a[0] * i0[k] + a[1] * w0[k] + b[0] * u[k]
+                        w_n = a[3] * i0[k] + a[4] * w0[k] + b[1] * u[k]
+                    else:
+                        e = P[row, L.P_DED:L.P_DED + 2]
+                        i_n = a[0] * i0[k] + a[1] * w0[k] + b[0] * u[k] + e[0] * loads[k]
+                        w_n = a[2] * i0[k] + a[3] * w0[k] + b[1] * u[k] + e[1] * loads[k]
+                    args = (i0[k], w0[k], i_n, w_n, u[k], loads[k])
+                    got = A.zoh_stays_inside(P, row, m, *args, res, kb, fric, imax, dt)
+                    want = reference.zoh_stays_inside(*args, res, motor.inductance, kb, inertia, fric, imax, dt)
+                    assert got == want, (motor, dt, args)
+                    if abs(i_n) <= imax and (u[k] - res * i0[k] - kb * w0[k]) * (u[k] - res * i_n - kb * w_n) < 0.0:
+                        undecided += 1
+                        new, old = _bounds_settle(P, row, m, args, res, kb, fric, imax)
+                        assert new or not old  # the interval is inside the old bound's
+                        settled += int(new)
+                        settled_before += int(old)
+    assert undecided > 10_000 and settled > 1.5 * settled_before
+
+
+def _bounds_settle(P: np.ndarray, row: int, m: int, args: tuple[float, ...], res: float, kb: float, fric: float,
+                   imax: float) -> tuple[bool, bool]:
+    """Whether zoh_stays_inside's interval bound (not its extremum test) answers this step, and
+    whether the bound it replaced (|i_ss| + |alpha| + |beta|) did."""
+    from agv_env import layout as L
+
+    i, w, _, _, u, load = args
+    den = P[row, m + L.MC_DEN]
+    y0 = i - (fric * u + kb * load) / den
+    y1 = w - (kb * u - res * load) / den
+    i_ss = i - y0
+    mix = (P[row, m + L.MC_M11] * y0 + P[row, m + L.MC_A12] * y1) * P[row, m + L.MC_INVQ]
+    alpha, beta = 0.5 * (y0 + mix), 0.5 * (y0 - mix)
+    ae, be = alpha * P[row, m + L.MC_EP], beta * P[row, m + L.MC_EM]
+    inner = imax * (1.0 - 1e-9)
+    new = i_ss + max(alpha, ae) + max(beta, be) <= inner and i_ss + min(alpha, ae) + min(beta, be) >= -inner
+    return bool(new), bool(abs(i_ss) + abs(alpha) + abs(beta) <= inner)
+
+
+def test_the_vectorized_motor_pass_is_the_scalar_motors_bit_for_bit() -> None:
+    """_kernels.motors_block (both motors of a block in one vectorized pass for the lanes inside
+    the limit or held at it over the whole step, the scalar substeps for the rest) against the
+    scalar substeps alone, from the states of 300 steps of random and saturating voltages, thesis
+    and randomized vehicles, both at the step's own voltage and right after a new one (when most
+    lanes switch phase): the same bits, and both of the pass's cases and the fallback occur."""
+    from numba import njit
+
+    from agv_env import layout as L
+
+    @njit(error_model="numpy")
+    def scalar(P, S, dt):  # type: ignore[no-untyped-def]
+        for i in range(S.shape[0]):
+            K.steering_motor_substep(P, S, i, S[i, L.S_US], dt)
+            K.drive_motor_substep(P, S, i, S[i, L.S_UD], K.drive_load_torque(P, i, S[i, L.S_VX]), dt)
+
+    @njit(error_model="numpy")
+    def blocks(P, S, dt, x, y, settled):  # type: ignore[no-untyped-def]
+        skip = np.zeros(S.shape[0], dtype=np.bool_)
+        for lo in range(0, S.shape[0], K.BLOCK):
+            m = min(K.BLOCK, S.shape[0] - lo)
+            K.put_motor_constants(P, lo, m, x)
+            K.motors_block(P, S, skip, lo, m, x, y, dt)
+            for j in range(m):
+                settled[0] += y[K.Y_SOK * K.BLOCK + j]
+                settled[1] += y[K.Y_DOK * K.BLOCK + j]
+
+    n = 200  # three full blocks and a partial one
+    envs = gym.make_vec("agv_env/SineHeading-v0", num_envs=n, randomize=True)
+    envs.reset(seed=4)
+    core = envs.unwrapped.core
+    dt = float(core.kernel_config[L.C_DTSIM])
+    x = np.zeros(K.MOTOR_ROWS * K.BLOCK)
+    y = np.zeros(K.MOTOR_OUT_ROWS * K.BLOCK)
+    settled = np.zeros(2)
+    rng = np.random.default_rng(2)
+    for k in range(300):
+        a = _actions(rng, k, n)
+        for fresh in (False, True):
+            start = core.S.copy()
+            if fresh:  # the next voltages already applied: the step where the phases switch
+                nxt = _actions(rng, k + 1, n)
+                start[:, L.S_US] = nxt[:, 0] * core.P[:, L.P_SV]
+                start[:, L.S_UD] = nxt[:, 1] * core.P[:, L.P_DV]
+            want, got = start.copy(), start.copy()
+            scalar(core.P, want, dt)
+            blocks(core.P, got, dt, x, y, settled)
+            np.testing.assert_array_equal(got, want)
+        envs.step(a)
+    total = 2 * 300 * n
+    assert 0.3 * total < settled[0] < total and 0.3 * total < settled[1] < total
+
+
 def test_road_builder_agrees_with_the_v020_one() -> None:
     """The procedural road builder (its midpoint headings' sines and cosines now vectorized with
     agv_env.vecmath) against 0.2.0's, over 300 roads of the default generator and of the bench's
