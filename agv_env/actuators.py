@@ -178,7 +178,8 @@ def held_phase(i, w, u, load, resistance, kb, inertia, friction, imax, lim_in, r
     i_s = sat * imax
     accel = (kb * i_s - load - friction * w) / inertia
     target = (u - resistance * i_s) / kb - w
-    ends = (accel != 0.0) & (target / accel > 0.0) & (abs(target) <= abs(accel) * rem)
+    ratio = target / accel if accel != 0.0 else 0.0  # a select when compiled; no division by zero interpreted
+    ends = (accel != 0.0) & (ratio > 0.0) & (abs(target) <= abs(accel) * rem)
     return sat, accel, target, ends
 
 

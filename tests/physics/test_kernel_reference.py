@@ -109,6 +109,22 @@ def test_results_do_not_depend_on_the_block_size() -> None:
     assert slow > 0  # the low-speed lanes were in it too
 
 
+def test_the_branch_free_motor_helpers_run_interpreted_on_plain_floats() -> None:
+    """The helpers that the vectorized motor pass shares with the scalar motor solution evaluate
+    every operand (no short-circuit), so a zero acceleration (a motor at rest, no load) must not
+    divide by zero where they run as plain Python (NUMBA_DISABLE_JIT=1, plain floats); and they
+    answer as the scalar code did: at rest not held, at the limit with a margin held."""
+    from agv_env import actuators as A
+
+    held = A.held_phase.py_func
+    assert held(0.0, 0.0, 5.0, 0.0, 1.0, 1.0, 1.0, 0.0, 1.0, 0.99, 0.005) == (0.0, 0.0, 5.0, False)
+    sat, accel, target, ends = held(1.0, 0.0, 5.0, 0.0, 1.0, 1.0, 1.0, 0.0, 1.0, 0.99, 0.005)
+    assert (sat, accel, target) == (1.0, 1.0, 4.0) and not ends  # the speed change takes 4 s, not 5 ms
+    assert held(1.0, 0.0, 5.0, 0.0, 1.0, 1.0, 1.0, 0.0, 1.0, 0.99, 10.0)[3]
+    assert A.zoh_settled_inside.py_func(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 1.0, -0.5, -1.0, 1.0,
+                                        1.0, 0.5, 0.2)
+
+
 def test_motor_constants_are_what_the_kernel_computed_on_every_step() -> None:
     """dynamics.motor_constants (plain Python: a single env never imports numba) against the
     compiled functions of the motor solution that used to compute them in every call: the same
