@@ -430,13 +430,14 @@ def _fast_motor(x, j, base, c, w, c_n, w_n, u, load, h):  # type: ignore[no-unty
     angle increment, as motor_step computes them (the same bits)."""
     imax, r, kb = x[(base + C_IMAX) * BLOCK + j], x[(base + C_R) * BLOCK + j], x[(base + C_KB) * BLOCK + j]
     fric = x[(base + C_FRIC) * BLOCK + j]
-    inside = (x[(base + C_REAL) * BLOCK + j] == 1.0) & (abs(c) < imax * (1.0 - 1e-12))
+    lim_in = imax * (1.0 - 1e-12)  # a current this close to the limit counts as at it
+    inside = (x[(base + C_REAL) * BLOCK + j] == 1.0) & (abs(c) < lim_in)
     zoh = inside & zoh_settled_inside(
         c, w, c_n, w_n, u, load, r, kb, fric, imax, x[(base + C_DEN) * BLOCK + j], x[(base + C_M11) * BLOCK + j],
         x[(base + C_A12) * BLOCK + j], x[(base + C_INVQ) * BLOCK + j], x[(base + C_DECAY) * BLOCK + j],
         x[(base + C_EP) * BLOCK + j], x[(base + C_EM) * BLOCK + j])
     sat, accel, _, ends = held_phase(VM.clip(c, -imax, imax), w, u, load, r, kb, x[(base + C_J) * BLOCK + j], fric,
-                                     imax, imax * (1.0 - 1e-12), h)
+                                     imax, lim_in, h)
     held = (sat != 0.0) & (not ends)
     # motor_step's phase over the whole step: th += w h + accel phi2 from th = 0, w += accel phi1
     dth = 0.0 + (w * h + accel * x[(base + C_PHI2) * BLOCK + j])
