@@ -31,6 +31,7 @@ the old results or none, never a mix or a truncated file.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import sys
@@ -61,6 +62,7 @@ from train.registry import (
 )
 from train.report import goal_table, learned_goals, report, seed_table, summary_table, write_csv
 from train.stats import BOOTSTRAP_REPS, statistics
+from train.trained import INFERENCE_THREADS, inference_threads
 
 SCENARIOS = (*NAMED_SCENARIOS, "random_road", "held_out_road")
 PARAM_SETS = ("thesis", "thesis_perturbed", "randomized")
@@ -314,6 +316,15 @@ def bench(args: BenchArgs, masses: Sequence[float] = MASS_SCALES, stiffness: Seq
     out = Path(args.out)
     check_out(out, args.force)
     start = time.perf_counter()
+    # the learned policies act on at most 30 observations a call (a run without one never imports torch)
+    learned = any(n in LEARNED for n in run_names(args, controllers)) or bool(args.policies) \
+        or any(isinstance(c, (str, Path)) for c in (controllers or {}).values())
+    with inference_threads(INFERENCE_THREADS) if learned else contextlib.nullcontext():
+        return _bench(args, out, start, masses, stiffness, controllers, INFERENCE_THREADS if learned else None)
+
+
+def _bench(args: BenchArgs, out: Path, start: float, masses: Sequence[float], stiffness: Sequence[float],
+           controllers: Mapping[str, Any] | None, torch_threads: int | None) -> dict[str, Any]:
     bar = _progress(args, controllers)
     rows, notes = run_episodes(args, bar, controllers)
     seen = seen_scenarios(args)
@@ -321,7 +332,7 @@ def bench(args: BenchArgs, masses: Sequence[float] = MASS_SCALES, stiffness: Seq
     stats = statistics(rows, args.reps, groups={g: m for g, m in groups.items() if m} if seen else None)
     results: dict[str, Any] = {"args": dataclasses.asdict(args), "episodes": len(rows), "statistics": stats,
                                "notes": notes, "bootstrap_reps": args.reps, "reference": REFERENCE,
-                               "seen_in_training": sorted(seen)}
+                               "seen_in_training": sorted(seen), "torch_threads": torch_threads}
     with atomic_folder(out) as tmp:
         if args.plots:
             mode = args.modes[0]
@@ -342,7 +353,7 @@ def bench(args: BenchArgs, masses: Sequence[float] = MASS_SCALES, stiffness: Seq
         wall = time.perf_counter() - start
         results["wall_s"] = round(wall, 1)
         results["learned_goals"] = learned_goals(rows, args.modes[0])
-        text = report(args, stats, notes, wall, results["learned_goals"], rows, seen)
+        text = report(args, stats, notes, wall, results["learned_goals"], rows, seen, torch_threads)
         table = "\n\n".join(summary_table(stats, m) for m in args.modes
                             if any(e["mode"] == m for e in stats["per_scenario"]))
         if results["learned_goals"]:

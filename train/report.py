@@ -154,15 +154,16 @@ def compute_times(rows: list[dict[str, Any]], mode: str, scenario: str, controll
 
 def report(args: BenchArgs, stats: dict[str, Any], notes: list[str], wall_s: float,
            goals: list[dict[str, Any]] | None = None, rows: list[dict[str, Any]] | None = None,
-           seen: set[str] | None = None) -> str:
+           seen: set[str] | None = None, torch_threads: int | None = None) -> str:
     """``report.md``: the summary, the learned controllers' seed spread and goal per seed,
     per-scenario tables with CIs and compute times, each learned controller's probability of
     improvement."""
     n_controllers = len({e["controller"] for e in stats["per_scenario"]})
+    threads = "" if torch_threads is None else f" (torch: {torch_threads} intra-op thread{'s' * (torch_threads > 1)})"
     lines = ["# agv bench", "",
              f"{n_controllers} controllers, scenarios {', '.join(args.scenarios)}; parameter sets "
              f"{', '.join(args.params)}; {args.seeds} seeds each; {args.horizon:g} s episodes; modes "
-             f"{', '.join(args.modes)}; {wall_s:.0f} s wall time.", "",
+             f"{', '.join(args.modes)}; {wall_s:.0f} s wall time{threads}.", "",
              "Lateral score: the episode's lateral-error RMS [m], or the corridor half-width if it left the "
              "corridor or lost control. Cells: IQM over runs and parameter sets (success rate); a scripted "
              "controller's runs are its episodes, a learned controller's its training seeds (each the mean over "

@@ -6,9 +6,11 @@ one recorded recipe), and ``agv export``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import pickle
 import shutil
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -17,9 +19,10 @@ import numpy as np
 from agv_env.files import atomic_path
 from agv_env.validation import choice
 
-__all__ = ["ALGORITHMS", "POLICIES_DIR", "SHIPPED_ALGOS", "SHIPPED_FILES", "TrainedPolicy", "default_policy_modes",
-           "export_policy", "load_default_policies", "load_default_policy", "load_policy", "policy_dir",
-           "run_args", "saved_algorithm", "shipped_seeds", "strip_optimizer_state", "training_scenarios"]
+__all__ = ["ALGORITHMS", "INFERENCE_THREADS", "POLICIES_DIR", "SHIPPED_ALGOS", "SHIPPED_FILES", "TrainedPolicy",
+           "default_policy_modes", "export_policy", "inference_threads", "load_default_policies",
+           "load_default_policy", "load_policy", "policy_dir", "run_args", "saved_algorithm", "shipped_seeds",
+           "strip_optimizer_state", "training_scenarios"]
 
 
 class TrainedPolicy:
@@ -60,6 +63,32 @@ class TrainedPolicy:
             raise ValueError("observation contains non-finite values")
         return self.model.predict(self.normalize(obs), state=state, episode_start=episode_start,
                                   deterministic=deterministic)
+
+
+#: torch's intra-op threads while ``agv bench`` runs its policies (:func:`inference_threads`)
+INFERENCE_THREADS = 1
+
+
+@contextlib.contextmanager
+def inference_threads(threads: int = INFERENCE_THREADS) -> Iterator[int]:
+    """torch's intra-op threads set to ``threads`` inside the block, restored after; yields the
+    number set. A policy acting on a few dozen observations does too little work per call to
+    share it between threads: here one thread steps a shipped policy's ``predict`` in about 0.6 x
+    the time of two, and many times faster while other processes load the cores (the threads
+    then wait on each other).
+
+    :param threads: the intra-op thread count, >= 1
+    """
+    import torch
+
+    if threads < 1:
+        raise ValueError(f"threads must be >= 1, got {threads}")
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield threads
+    finally:
+        torch.set_num_threads(before)
 
 
 #: stable-baselines3's algorithms by the package of their policy class, as a saved model records it

@@ -4,6 +4,7 @@ checked by hand."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -62,8 +63,10 @@ def test_bench_quick_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "bench"
     # the reference, STSMC default (the learned goal's steering yardstick), a path-tracking
     # baseline and every learned algorithm (the whole default list is make bench's: 2 minutes here)
-    args = quick(BenchArgs(out=str(out), controllers=("stsmc-pso", "stsmc-default", "lqr", *LEARNED),
-                           progress=False))
+    # (--quick's run, shorter: 2 seeds of 4 s episodes)
+    args = dataclasses.replace(quick(BenchArgs(out=str(out), controllers=("stsmc-pso", "stsmc-default", "lqr",
+                                                                          *LEARNED), progress=False)),
+                               seeds=2, horizon=4.0)
     results = bench(args, masses=(0.8, 1.3), stiffness=(0.6, 1.0))
     files = {p.name for p in out.iterdir()}
     assert {"results.json", "results.csv", "report.md", "timeseries_sine_heading.png",
@@ -76,7 +79,7 @@ def test_bench_quick_end_to_end(tmp_path: Path) -> None:
     for c in set(args.controllers) - set(ran):
         assert any(n.startswith(f"{c} (voltage) skipped: no shipped {c} policy") for n in results["notes"])
     per = {c: len(seeds[c]) if c in LEARNED else 1 for c in ran}
-    assert len(rows) == sum(per.values()) * len(SCENARIOS) * 3 * 3 == results["episodes"]
+    assert len(rows) == sum(per.values()) * len(SCENARIOS) * 3 * args.seeds == results["episodes"]
     for c in ran:  # every controller on every scenario and parameter set
         assert {(r["scenario"], r["params"]) for r in rows if r["controller"] == c} == {
             (s, p) for s in SCENARIOS for p in ("thesis", "thesis_perturbed", "randomized")}
@@ -105,6 +108,7 @@ def test_bench_quick_end_to_end(tmp_path: Path) -> None:
     report = (out / "report.md").read_text()
     assert "P(ppo's lateral score is lower" in report and "nan" not in report.lower()
     assert "## Learned controllers over their training seeds" in report and "| ppo | held_out_road | unseen |" in report
+    assert data["torch_threads"] == 1 and "(torch: 1 intra-op thread)" in report
     goals = data["learned_goals"]
     assert sorted(g["train_seed"] for g in goals if g["controller"] == "ppo") == list(seeds["ppo"])
     # a second run into the same folder refuses, and loses nothing
@@ -113,6 +117,22 @@ def test_bench_quick_end_to_end(tmp_path: Path) -> None:
         bench(args)
     assert (out / "results.json").read_bytes() == before
     assert main(["bench", "--quick", "--out", str(out), "--no-progress"]) == 2
+
+
+def test_inference_threads_sets_torchs_threads_for_the_block_and_restores_them() -> None:
+    torch = pytest.importorskip("torch")
+    from train.trained import inference_threads
+
+    before = torch.get_num_threads()
+    with inference_threads(1) as n:
+        assert n == 1 == torch.get_num_threads()
+    assert torch.get_num_threads() == before
+    with pytest.raises(RuntimeError, match="inside"), inference_threads(1):
+        raise RuntimeError("inside")
+    assert torch.get_num_threads() == before
+    with pytest.raises(ValueError, match="threads must be >= 1, got 0"), inference_threads(0):
+        pass
+    assert torch.get_num_threads() == before
 
 
 def test_bench_rejects_bad_choices(tmp_path: Path) -> None:

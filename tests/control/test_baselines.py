@@ -139,10 +139,11 @@ def test_pure_pursuit_on_a_circle_aims_at_the_look_ahead_point_on_it() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("cls", "roads"), [(PurePursuit, 200), (Stanley, 200), (LQR, 200), (MPC, 50)])
+@pytest.mark.parametrize(("cls", "roads"), [(PurePursuit, 200), (Stanley, 200), (LQR, 200), (MPC, 25)])
 @pytest.mark.parametrize("mode", ["voltage", "setpoint", "ideal"])
 def test_default_presets_stay_on_random_roads(cls: type, roads: int, mode: str) -> None:
-    """200 roads each; MPC 50 (its QP at every step makes 200 roads about a minute per mode)."""
+    """200 roads each; MPC 25 (its QP at every step makes 200 roads about a minute per mode; the
+    named scenarios and the presets' ten seeds test it further in test_controllers.py)."""
     ctrl = cls.from_preset("default", action_mode=mode)
     traces = rollout(ctrl, list(range(roads)), scenario="random_road", action_mode=mode)
     assert not traces["terminated"].any(), np.flatnonzero(traces["terminated"])

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -77,12 +78,20 @@ def test_tune_killed_at_random_moments_never_leaves_a_truncated_file(tmp_path: P
             assert code is None
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("delay", _times(3, 1.0, 6.0, seed=3))
-def test_reproduce_killed_keeps_the_old_tables_whole(tmp_path: Path, delay: float) -> None:
-    out = tmp_path / "repro"
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One complete ``agv reproduce`` run, the old tables that each killed rerun must leave whole."""
+    out = tmp_path_factory.mktemp("reproduced") / "repro"
     subprocess.run([*AGV, "reproduce", "--out", str(out), "--quiet"], cwd=ROOT, check=True, capture_output=True,
                    timeout=300)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", _times(3, 1.0, 6.0, seed=3))
+def test_reproduce_killed_keeps_the_old_tables_whole(tmp_path: Path, delay: float, reproduced: Path) -> None:
+    out = tmp_path / "repro"
+    shutil.copytree(reproduced, out)
     before = (out / "reproduction.json").read_bytes()
     _kill_after([*AGV, "reproduce", "--out", str(out), "--force", "--quiet"], delay)
     json.loads((out / "reproduction.json").read_text())
