@@ -6,9 +6,14 @@ The kernels of :mod:`agv_env._kernels` are compiled from one source in two ways:
   initial state, a road) with numba's ``pycc`` into the extension module ``agv_env._aot``. It
   loads like any C extension, without numba: a fresh process that makes a single env and steps
   it never imports numba nor loads a JIT cache (see ``benchmarks/bench_env.py``, cold start).
-- **just in time** (``jit``): numba's ``njit``, cached on disk. The vector envs always run this
-  way (the parallel kernel: ``pycc`` compiles no ``prange``), and so does everything when no
-  usable ahead-of-time module is there.
+- **just in time** (``jit``): numba's ``njit``, cached on disk. The vector envs of more than
+  :data:`SERIAL_MAX_ENVS` sub-envs always run this way (the parallel kernel: ``pycc`` compiles no
+  ``prange``), and so does everything when no usable ahead-of-time module is there.
+
+A vector env of up to :data:`SERIAL_MAX_ENVS` sub-envs runs the serial kernels, as a single env
+does: that few vehicles give numba's thread pool too little work per step to share, so one
+thread steps them as fast on an idle machine, and several times faster while other processes
+keep the cores busy (its threads then wait on each other: docs/performance.md).
 
 A single env (one vehicle) takes the ahead-of-time module when it was built from the very kernel
 sources beside it: the module carries a stamp of those files' bytes and is ignored when they
@@ -37,8 +42,12 @@ from agv_env.jitcache import KERNEL_SOURCES
 ENV_VAR = "AGV_ENV_KERNELS"
 CHOICES = ("auto", "aot", "jit")
 AOT_MODULE = "_aot"  # agv_env._aot: the extension setup.py builds
-__all__ = ["AOT_MODULE", "CHOICES", "ENV_VAR", "KERNEL_SOURCES", "Kernels", "aot_status", "kernel_status", "kernels",
-           "source_stamp"]
+#: vector envs of up to this many sub-envs run the serial kernels (see above). Measured here (two
+#: cores): one thread steps 2-8 vehicles 1.0-1.2x as fast as numba's pool alone, 4x as fast beside
+#: a second process doing the same; from 16 vehicles the pool is faster alone
+SERIAL_MAX_ENVS = 8
+__all__ = ["AOT_MODULE", "CHOICES", "ENV_VAR", "KERNEL_SOURCES", "SERIAL_MAX_ENVS", "Kernels", "aot_status",
+           "kernel_status", "kernels", "source_stamp"]
 
 
 class Kernels(NamedTuple):
@@ -100,7 +109,8 @@ def aot_status() -> tuple[bool, str]:
 def kernel_status() -> dict[str, str]:
     """Which kernels the envs run, and why: ``single_env`` (``"aot"``: compiled ahead of time at
     install; ``"jit"``: numba's JIT; ``"python"``: plain Python under ``NUMBA_DISABLE_JIT``),
-    ``vector_envs`` (always numba's parallel JIT, or plain Python) and ``why``."""
+    ``vector_envs`` (those of more than :data:`SERIAL_MAX_ENVS` sub-envs: always numba's parallel
+    JIT, or plain Python; smaller ones run the single env's kernels) and ``why``."""
     use, why = aot_status()
     plain = os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0")
     return {"single_env": "aot" if use else "python" if plain else "jit",
@@ -108,7 +118,7 @@ def kernel_status() -> dict[str, str]:
 
 
 def kernels(parallel: bool) -> Kernels:
-    """The kernels for a core of one vehicle (``parallel=False``) or of many.
+    """The serial kernels (``parallel=False``: one vehicle, or a few) or the parallel ones.
 
     :raises RuntimeError: ``AGV_ENV_KERNELS=aot`` and the ahead-of-time module is not usable
     """

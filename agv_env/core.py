@@ -158,7 +158,7 @@ class TrackingCore:
         self.reward = self.out[:, L.OUT_REWARD]
         self.flags = np.zeros((n, 2), dtype=np.bool_)
         self.no_skip = np.zeros(n, dtype=np.bool_)
-        self.kernels = _backend.kernels(parallel=n > 1)  # compiled ahead of time or by numba's JIT
+        self.kernels = _backend.kernels(parallel=n > _backend.SERIAL_MAX_ENVS)  # ahead of time or numba's JIT
         c[L.C_LANES] = lanes_per_block(n)
         noise = cfg["initial_noise"]
         #: amplitudes of the initial-state noise, the kernel's order: lateral, heading, speed
@@ -175,7 +175,7 @@ class TrackingCore:
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self.kernels = _backend.kernels(parallel=self.num_envs > 1)
+        self.kernels = _backend.kernels(parallel=self.num_envs > _backend.SERIAL_MAX_ENVS)
         self.info = self.out[:, :L.N_INFO]
         self.rew = self.out[:, L.OUT_REWARD0:L.OUT_REWARD]
         self.reward = self.out[:, L.OUT_REWARD]
@@ -319,9 +319,10 @@ class TrackingCore:
 def lanes_per_block(num_envs: int) -> int:
     """Vehicles per block of the kernel's step: full blocks (agv_env.layout ``BLOCK``, the
     vectorized width) when there are enough vehicles, else as many blocks as numba has threads,
-    so that a vector env of a few dozen vehicles still uses every core. Results do not depend on it."""
-    if num_envs <= 1:
-        return 1
+    so that a vector env of a few dozen vehicles still uses every core; one block for the serial
+    kernel (up to ``_backend.SERIAL_MAX_ENVS`` vehicles). Results do not depend on it."""
+    if num_envs <= _backend.SERIAL_MAX_ENVS:
+        return max(1, num_envs)
     import numba  # the vector envs run numba's parallel kernel: already imported
 
     threads = max(1, int(numba.get_num_threads()))

@@ -2,10 +2,10 @@
 
 A single env runs the kernels compiled ahead of time at install (``agv_env._aot``, no numba import
 at start-up) when that module is there and was built from the kernel sources beside it; else
-numba's JIT compiles the same source on first use. Vector envs always run the JIT's parallel
-kernel. ``AGV_ENV_KERNELS=auto|jit|aot`` overrides the choice (``aot`` fails when the module is
-unusable); ``NUMBA_DISABLE_JIT=1`` runs the plain-Python kernels; ``make aot`` rebuilds the
-module after a kernel edit.
+numba's JIT compiles the same source on first use. Vector envs run the JIT's parallel kernel,
+those of up to 8 sub-envs the single env's. ``AGV_ENV_KERNELS=auto|jit|aot`` overrides the
+choice (``aot`` fails when the module is unusable); ``NUMBA_DISABLE_JIT=1`` runs the plain-Python
+kernels; ``make aot`` rebuilds the module after a kernel edit.
 
     agv kernels          # one line
     agv kernels --json   # the same as JSON
@@ -23,6 +23,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
 
 def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     from agv_env import kernel_status
+    from agv_env._backend import SERIAL_MAX_ENVS
 
     status = kernel_status()
     if ns.json:
@@ -30,5 +31,6 @@ def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     else:
         names = {"aot": "ahead-of-time", "jit": "numba JIT", "python": "plain Python"}
         print(f"single env: {names[status['single_env']]} kernels ({status['why']}); "
-              f"vector envs: {names[status['vector_envs']]} (parallel)")
+              f"vector envs: {names[status['vector_envs']]} (parallel; those of up to {SERIAL_MAX_ENVS} sub-envs "
+              "run the single env's)")
     return 0

@@ -54,7 +54,9 @@ def test_aot_module_is_built_and_current() -> None:
         pytest.skip(WHY)
     env = gym.make("agv_env/SineHeading-v0")
     assert env.unwrapped.core.kernels.origin == "aot"
-    vec = gym.make_vec("agv_env/SineHeading-v0", num_envs=4)
+    small = gym.make_vec("agv_env/SineHeading-v0", num_envs=_backend.SERIAL_MAX_ENVS)
+    assert small.unwrapped.core.kernels.origin == "aot"  # a few sub-envs: the single env's serial kernels
+    vec = gym.make_vec("agv_env/SineHeading-v0", num_envs=_backend.SERIAL_MAX_ENVS + 1)
     assert vec.unwrapped.core.kernels.origin == "jit"  # the parallel kernel
 
 
@@ -149,8 +151,11 @@ def test_fresh_process_single_env_never_imports_numba() -> None:
             env.reset(seed=0)
             for _ in range(3):
                 env.step(env.action_space.sample())
+        small = gym.make_vec("agv_env/SineHeading-v0", num_envs=8)  # a few sub-envs: the serial kernels
+        small.reset(seed=0)
+        small.step(small.action_space.sample())
         assert "numba" not in sys.modules, "numba was imported"
-        vec = gym.make_vec("agv_env/SineHeading-v0", num_envs=2)  # the parallel JIT kernel
+        vec = gym.make_vec("agv_env/SineHeading-v0", num_envs=9)  # the parallel JIT kernel
         vec.reset(seed=0)
         vec.step(vec.action_space.sample())
         assert "numba" in sys.modules

@@ -39,13 +39,17 @@ def test_same_seed_same_trajectory_bit_for_bit(mode: str) -> None:
     assert r1 == r2
 
 
+@pytest.mark.parametrize("n", [5, 11])  # the serial kernels (up to _backend.SERIAL_MAX_ENVS), the parallel ones
 @pytest.mark.parametrize("env_id", ["agv_env/SineHeading-v0", "agv_env/DoubleLaneChange-v0"])
-def test_vector_sub_env_i_equals_single_env_seed_plus_i(env_id: str) -> None:
-    n, seed, steps = 5, 11, 120
+def test_vector_sub_env_i_equals_single_env_seed_plus_i(env_id: str, n: int) -> None:
+    from agv_env import _backend
+
+    seed, steps = 11, 120
     rng = np.random.default_rng(1)
     actions = rng.uniform(-0.3, 0.3, (steps, n, 2)).astype(np.float32)
     kwargs = {"action_mode": "setpoint", "randomize": True}
     envs = gym.make_vec(env_id, num_envs=n, **kwargs)
+    assert (envs.unwrapped.core.kernels.step.__name__ == "_step_impl_parallel") == (n > _backend.SERIAL_MAX_ENVS)
     vobs, _ = envs.reset(seed=seed)
     vec = [vobs]
     for k in range(steps):
