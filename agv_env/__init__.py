@@ -6,7 +6,7 @@ and ``gym.make("agv_env:agv_env/...")`` both work.
 
 from __future__ import annotations
 
-from agv_env._backend import kernel_status
+from agv_env._backend import SERIAL_MAX_ENVS, kernel_status
 from agv_env.config import (
     ACTION_MODES,
     DEFAULT_RANDOMIZE,
@@ -38,6 +38,7 @@ __all__ = [
     "REWARD_TERMS",
     "SCENARIOS",
     "SCENARIO_NAMES",
+    "SERIAL_MAX_ENVS",
     "TYRE_MODELS",
     "EnvChoice",
     "EnvConfig",

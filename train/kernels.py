@@ -22,8 +22,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
 
 
 def main(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
-    from agv_env import kernel_status
-    from agv_env._backend import SERIAL_MAX_ENVS
+    from agv_env import SERIAL_MAX_ENVS, kernel_status
 
     status = kernel_status()
     if ns.json:
