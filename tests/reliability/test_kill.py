@@ -37,6 +37,7 @@ def _bench_folder_is_whole(out: Path) -> str:
     data = json.loads((out / "results.json").read_text())
     rows = list(csv.DictReader((out / "results.csv").open()))
     assert len(rows) == data["episodes"] == 4
+    assert data["torch_threads"] is None  # scripted controllers only: torch's threads left alone
     assert (out / "report.md").read_text().strip()
     return json.dumps(data["statistics"], sort_keys=True)
 
