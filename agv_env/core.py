@@ -158,7 +158,7 @@ class TrackingCore:
         self.reward = self.out[:, L.OUT_REWARD]
         self.flags = np.zeros((n, 2), dtype=np.bool_)
         self.no_skip = np.zeros(n, dtype=np.bool_)
-        self.kernels = _backend.kernels(parallel=n > _backend.SERIAL_MAX_ENVS)  # ahead of time or numba's JIT
+        self.kernels = core_kernels(n)
         c[L.C_LANES] = lanes_per_block(n)
         noise = cfg["initial_noise"]
         #: amplitudes of the initial-state noise, the kernel's order: lateral, heading, speed
@@ -175,7 +175,7 @@ class TrackingCore:
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self.kernels = _backend.kernels(parallel=self.num_envs > _backend.SERIAL_MAX_ENVS)
+        self.kernels = core_kernels(self.num_envs)
         self.info = self.out[:, :L.N_INFO]
         self.rew = self.out[:, L.OUT_REWARD0:L.OUT_REWARD]
         self.reward = self.out[:, L.OUT_REWARD]
@@ -314,6 +314,12 @@ class TrackingCore:
         if bad >= 0:
             raise ValueError(f"action {a[bad].tolist()} of env {bad} is not finite; actions must be "
                              "finite (values outside [-1, 1] are clipped); nothing was stepped")
+
+
+def core_kernels(num_envs: int) -> _backend.Kernels:
+    """The kernels of a core of ``num_envs`` vehicles: the serial ones (ahead of time where built)
+    up to ``_backend.SERIAL_MAX_ENVS``, else numba's parallel JIT."""
+    return _backend.kernels(parallel=num_envs > _backend.SERIAL_MAX_ENVS)
 
 
 def lanes_per_block(num_envs: int) -> int:

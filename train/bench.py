@@ -319,8 +319,9 @@ def bench(args: BenchArgs, masses: Sequence[float] = MASS_SCALES, stiffness: Seq
     # the learned policies act on at most 30 observations a call (a run without one never imports torch)
     learned = any(n in LEARNED for n in run_names(args, controllers)) or bool(args.policies) \
         or any(isinstance(c, (str, Path)) for c in (controllers or {}).values())
-    with inference_threads(INFERENCE_THREADS) if learned else contextlib.nullcontext():
-        return _bench(args, out, start, masses, stiffness, controllers, INFERENCE_THREADS if learned else None)
+    threads = INFERENCE_THREADS if learned else None
+    with inference_threads(threads) if threads else contextlib.nullcontext():
+        return _bench(args, out, start, masses, stiffness, controllers, threads)
 
 
 def _bench(args: BenchArgs, out: Path, start: float, masses: Sequence[float], stiffness: Sequence[float],

@@ -151,16 +151,16 @@ def test_fresh_process_single_env_never_imports_numba() -> None:
             env.reset(seed=0)
             for _ in range(3):
                 env.step(env.action_space.sample())
-        small = gym.make_vec("agv_env/SineHeading-v0", num_envs=8)  # a few sub-envs: the serial kernels
+        small = gym.make_vec("agv_env/SineHeading-v0", num_envs={n})  # a few sub-envs: the serial kernels
         small.reset(seed=0)
         small.step(small.action_space.sample())
         assert "numba" not in sys.modules, "numba was imported"
-        vec = gym.make_vec("agv_env/SineHeading-v0", num_envs=9)  # the parallel JIT kernel
+        vec = gym.make_vec("agv_env/SineHeading-v0", num_envs={n} + 1)  # the parallel JIT kernel
         vec.reset(seed=0)
         vec.step(vec.action_space.sample())
         assert "numba" in sys.modules
         print("ok")
-    """)
+    """).replace("{n}", str(_backend.SERIAL_MAX_ENVS))
     env = {k: v for k, v in os.environ.items() if k != _backend.ENV_VAR}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
