@@ -169,7 +169,9 @@ import numpy as np
 import gymnasium as gym
 import agv_env
 n, env_id = int(sys.argv[1]), sys.argv[2]
-warm = gym.make_vec(env_id, num_envs=2)  # load the compiled kernels first
+# load the compiled kernels first: the parallel ones (up to SERIAL_MAX_ENVS sub-envs run the
+# serial ones, and a warm-up that small would leave numba's import in the figure)
+warm = gym.make_vec(env_id, num_envs=agv_env.SERIAL_MAX_ENVS + 1)
 warm.reset(seed=0); warm.step(warm.action_space.sample()); warm.close()
 def rss_mb():
     with open("/proc/self/status") as fh:
@@ -294,8 +296,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     agv, pendulum, lane = single["agv"], single["pendulum"], single["lane"]
     vector = interleaved({"agv": _Vector(lambda: gym.make_vec(ENV_ID, num_envs=4096), args.vector_seconds),
                           "v020": _Vector(lambda: v020_kernel_vector(4096), args.vector_seconds),
-                          "cartpole": _Vector(lambda: cartpole_vector(4096), args.vector_seconds)}, reps)
-    vec, cart, v020 = vector["agv"], vector["cartpole"], vector["v020"]
+                          "cartpole": _Vector(lambda: cartpole_vector(4096), args.vector_seconds),
+                          "ideal": _Vector(lambda: gym.make_vec(ENV_ID, num_envs=4096, action_mode="ideal"),
+                                           args.vector_seconds)}, reps)
+    vec, cart, v020, ideal = vector["agv"], vector["cartpole"], vector["v020"], vector["ideal"]
     from kernel_pieces import kernel_pieces
 
     pieces = kernel_pieces(repeats=1 if args.quick else 5, reps=2 if args.quick else 20)
@@ -327,6 +331,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         {"figure": "4096-vector env-steps/s, this kernel against 0.2.0's", "value": vec,
          "anchor": "the 0.2.0 kernel, same env and run", "anchor_value": v020, "ratio": vec / v020, "target": ">= 3x",
          "met": vec / v020 >= 3},
+        # the same env without motors (ideal actuators): what the vector rate would be if the
+        # motors cost nothing, so the most that any speed-up of the motors alone could give
+        {"figure": "4096-vector env-steps/s in ideal mode (no motors), against the 0.2.0 kernel (voltage)",
+         "value": ideal, "anchor": "the 0.2.0 kernel, same env and run", "anchor_value": v020,
+         "ratio": ideal / v020, "target": "-", "met": True},
         {"figure": "single env steps/s", "value": agv, "anchor": "highway-env lane-keeping-v0",
          "anchor_value": lane, "ratio": agv / lane, "target": ">= 5x", "met": agv / lane >= 5},
         {"figure": "4096-vector env-steps/s", "value": vec, "anchor": "highway-env lane-keeping-v0",

@@ -21,14 +21,46 @@ def test_bench_env_quick_writes_json_and_png(tmp_path: Path) -> None:
     assert "| figure | value | anchor" in res.stdout
     data = json.loads((tmp_path / "bench_env.json").read_text())
     names = [f["figure"] for f in data["figures"]]
-    assert len(names) == 13 and all(f["value"] > 0 for f in data["figures"])
+    assert len(names) == 14 and all(f["value"] > 0 for f in data["figures"])
     assert data["pieces"]["body"] > 0 and "| body (RK4, vectorized) |" in res.stdout
     assert any("RandomRoad-v0" in n for n in names) and any("reset [steps]" in n for n in names)
+    assert any("ideal mode (no motors)" in n for n in names)
     assert [r["num_envs"] for r in data["scaling"]] == [1, 16]
     assert data["cold_start_jit"]["kernels"] == "jit" and data["cold_start_jit"]["numba_imported"]
     assert data["cold_start"]["kernels"] in ("aot", "jit")
     assert (tmp_path / "scaling.png").stat().st_size > 1000
     assert not [f for f in tmp_path.iterdir() if f.name.startswith(".")]  # no temporaries left
+    # publishing this one table alone: its markdown and the plot, nothing else
+    publish = _publish_module()
+    publish.RESULTS, publish.DOCS = tmp_path, tmp_path / "docs"
+    written = publish.publish_perf(only="bench_env")
+    assert sorted(p.name for p in written) == ["bench_env.md", "scaling.png"]
+    table = (tmp_path / "docs" / "perf" / "bench_env.md").read_text()
+    assert table.startswith("Measured on ") and "ideal mode (no motors)" in table
+    assert sorted(p.name for p in (tmp_path / "docs" / "perf").iterdir()) == ["bench_env.md", "scaling.png"]
+
+
+def _publish_module():  # type: ignore[no-untyped-def]
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("publish", ROOT / "benchmarks" / "publish.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_publish_one_perf_table_needs_its_result_and_is_for_perf_only(tmp_path: Path,
+                                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    publish = _publish_module()
+    publish.RESULTS, publish.DOCS = tmp_path, tmp_path / "docs"
+    assert publish.main(["perf", "--only", "bench_train"]) == 2
+    err = capsys.readouterr().err
+    assert "missing" in err and "bench_train.json" in err and not (tmp_path / "docs").exists()
+    with pytest.raises(SystemExit):
+        publish.main(["bench", "--only", "bench_env"])
+    with pytest.raises(SystemExit):
+        publish.main(["perf", "--only", "nonsense"])
 
 
 def test_bench_env_rejects_bad_arguments() -> None:
