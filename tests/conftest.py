@@ -14,6 +14,7 @@ from __future__ import annotations
 import importlib.util
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -31,6 +32,17 @@ def root() -> Path:
 def agv() -> list[str]:
     """The ``agv`` command line as a subprocess argument list (this interpreter, ``train.cli``)."""
     return [sys.executable, "-m", "train.cli"]
+
+
+@pytest.fixture
+def publish() -> Any:
+    """``benchmarks/publish.py`` as a fresh module (a test may point its RESULTS and DOCS at a
+    temporary folder without touching another test's copy)."""
+    spec = importlib.util.spec_from_file_location("publish", ROOT / "benchmarks" / "publish.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

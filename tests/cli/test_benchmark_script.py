@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -15,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.slow
-def test_bench_env_quick_writes_json_and_png(tmp_path: Path) -> None:
+def test_bench_env_quick_writes_json_and_png(tmp_path: Path, publish: Any) -> None:
     res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_env.py"), "--quick", "--out", str(tmp_path),
                           "--scaling", "1", "16"], capture_output=True, text=True, timeout=600, check=True)
     assert "| figure | value | anchor" in res.stdout
@@ -31,7 +32,6 @@ def test_bench_env_quick_writes_json_and_png(tmp_path: Path) -> None:
     assert (tmp_path / "scaling.png").stat().st_size > 1000
     assert not [f for f in tmp_path.iterdir() if f.name.startswith(".")]  # no temporaries left
     # publishing this one table alone: its markdown and the plot, nothing else
-    publish = _publish_module()
     publish.RESULTS, publish.DOCS = tmp_path, tmp_path / "docs"
     written = publish.publish_perf(only="bench_env")
     assert sorted(p.name for p in written) == ["bench_env.md", "scaling.png"]
@@ -40,19 +40,8 @@ def test_bench_env_quick_writes_json_and_png(tmp_path: Path) -> None:
     assert sorted(p.name for p in (tmp_path / "docs" / "perf").iterdir()) == ["bench_env.md", "scaling.png"]
 
 
-def _publish_module():  # type: ignore[no-untyped-def]
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("publish", ROOT / "benchmarks" / "publish.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_publish_one_perf_table_needs_its_result_and_is_for_perf_only(tmp_path: Path,
-                                                                       capsys: pytest.CaptureFixture[str]) -> None:
-    publish = _publish_module()
+def test_publish_one_perf_table_needs_its_result_and_is_for_perf_only(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], publish: Any) -> None:
     publish.RESULTS, publish.DOCS = tmp_path, tmp_path / "docs"
     assert publish.main(["perf", "--only", "bench_train"]) == 2
     err = capsys.readouterr().err

@@ -9,6 +9,7 @@ import dataclasses
 import io
 import json
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -183,13 +184,7 @@ def test_heatmap_uses_one_colour_scale_per_metric(tmp_path: Path, monkeypatch: p
     assert lateral == {(0.05, 2.6)} and success == {(0.0, 1.0)}
 
 
-def test_publish_rewrites_the_readme_table_between_its_markers(tmp_path: Path) -> None:
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("publish", ROOT / "benchmarks" / "publish.py")
-    assert spec is not None and spec.loader is not None
-    publish = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(publish)
+def test_publish_rewrites_the_readme_table_between_its_markers(tmp_path: Path, publish: Any) -> None:
     summary = "| voltage | circle |\n|---|---|\n| ppo | 0.1 (100 %) |\n\nPPO against ...\n\n| other | table |\n"
     assert publish.headline(summary) == "| voltage | circle |\n|---|---|\n| ppo | 0.1 (100 %) |"
     readme = tmp_path / "README.md"
