@@ -28,6 +28,7 @@ import copy
 import dataclasses
 import json
 import math
+import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -115,6 +116,11 @@ class TrainArgs:
         100_000,
         "evaluation interval [env steps] on held-aside roads (seeds the training never uses)")
     eval_episodes: int = arg(16, "episodes per evaluation")
+    init_from: str = arg(
+        "",
+        "a run or policy folder (model.zip, vecnormalize.pkl) of the same algorithm and networks whose weights and "
+        "observation statistics start this run, a fine-tuning stage ('{seed}' in it: this run's seed); "
+        "optimizers, reward scaling and replay buffer start afresh")
     out: str = arg("runs", "folder the run folder is created in")
     progress_bar: bool = arg(True, "show a progress bar (tqdm / rich)")
 
@@ -122,6 +128,7 @@ class TrainArgs:
 LR_SCHEDULES = ("constant", "linear")
 ALGOS = ("ppo", "sac", "td3")
 OFF_POLICY = ("sac", "td3")
+INIT_FILE = "init_from.json"  # in a run folder: the folder and model hash its weights started from
 
 
 class LinearSchedule:
@@ -201,6 +208,8 @@ def validate(args: TrainArgs) -> None:
     if taken:
         raise ValueError(f"env_options may not set {taken}: they have their own fields ({', '.join(OWN_ENV_KEYS)})")
     validate_randomize_scale(args)
+    if args.init_from:
+        init_source(args)
     kwargs = run_env_kwargs(args)
     env = resolve_env(kwargs.pop("scenario"))
     if env.highway:
@@ -212,6 +221,47 @@ def validate(args: TrainArgs) -> None:
 
 
 OWN_ENV_KEYS = ("scenario", "action_mode", "randomize", "horizon")
+
+
+def init_source(args: TrainArgs) -> Path:
+    """The folder ``init_from`` names for this run's seed, checked: it holds a model of the run's
+    algorithm and its VecNormalize statistics."""
+    from train.trained import saved_algorithm
+
+    folder = Path(args.init_from.replace("{seed}", str(args.seed)))
+    missing = [name for name in ("model.zip", "vecnormalize.pkl") if not (folder / name).is_file()]
+    if missing:
+        raise ValueError(f"init_from {str(folder)!r} is not a run or policy folder: no {' or '.join(missing)}")
+    algo = saved_algorithm(folder / "model.zip")
+    if algo != args.algo:
+        raise ValueError(f"init_from {str(folder)!r} holds a {algo} model; this run trains {args.algo}")
+    return folder
+
+
+def warm_start(model: Any, env: Any, folder: Path) -> dict[str, Any]:
+    """Load the weights of ``folder``'s model into ``model``'s networks and its observation
+    statistics into ``env`` (a VecNormalize); returns what ``training.json`` records of it."""
+    import hashlib
+    import pickle
+
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    data, params, _ = load_from_zip_file(folder / "model.zip", device="cpu")
+    saved_space = data.get("observation_space") if data else None
+    if saved_space is not None and saved_space.shape != env.observation_space.shape:
+        raise ValueError(f"init_from {str(folder)!r}: observations of shape {saved_space.shape}, "
+                         f"this run's env has {env.observation_space.shape}")
+    try:
+        model.policy.load_state_dict(params["policy"])
+    except RuntimeError as exc:  # another net_arch: missing, unexpected or mis-shaped tensors
+        saved = (data or {}).get("policy_kwargs", {}).get("net_arch")
+        raise ValueError(f"init_from {str(folder)!r}: its networks ({saved}) do not match this run's "
+                         f"net_arch {model.policy_kwargs.get('net_arch')}") from exc
+    with open(folder / "vecnormalize.pkl", "rb") as f:
+        source = pickle.load(f)  # unpickles: load only folders you trust, as with load_policy
+    env.obs_rms = copy.deepcopy(source.obs_rms)
+    digest = hashlib.sha256((folder / "model.zip").read_bytes()).hexdigest()
+    return {"path": str(folder), "model_sha256": digest}
 
 
 def validate_randomize_scale(args: TrainArgs) -> None:
@@ -369,6 +419,12 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
         env = VecNormalize(venv, gamma=args.gamma, norm_reward=args.algo not in OFF_POLICY)
         model = algorithm("MlpPolicy", env, **algorithm_kwargs(args, env.action_space), seed=args.seed, device="cpu",
                           tensorboard_log=str(run_dir / "tb"), verbose=0)
+        if args.init_from:
+            try:
+                write_json_atomic(run_dir / INIT_FILE, warm_start(model, env, init_source(args)))
+            except ValueError:
+                shutil.rmtree(run_dir)  # nothing trained yet: no half-made run folder left behind
+                raise
     else:
         env = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
         if saved:  # continue the saved episodes from the saved observation: no reset
@@ -403,7 +459,9 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
             raise
     save_checkpoint(run_dir, model, clock())
     save_model(run_dir, model)
-    write_json_atomic(run_dir / "training.json", training_record(args, model, clock(), ckpt is not None, command))
+    init = json.loads((run_dir / INIT_FILE).read_text()) if (run_dir / INIT_FILE).is_file() else None
+    write_json_atomic(run_dir / "training.json",
+                      training_record(args, model, clock(), ckpt is not None, command, init))
     plot_curve(run_dir)
     return run_dir
 
@@ -439,9 +497,11 @@ def algorithm_kwargs(args: TrainArgs, action_space: Any) -> dict[str, Any]:
     return {**off, "action_noise": noise}
 
 
-def training_record(args: TrainArgs, model: Any, wall_s: float, resumed: bool, command: str | None) -> dict[str, Any]:
+def training_record(args: TrainArgs, model: Any, wall_s: float, resumed: bool, command: str | None,
+                    init: dict[str, Any] | None = None) -> dict[str, Any]:
     """What produced a run: the command, seed, timesteps, wall time, the machine and the versions
-    of Python, torch, stable-baselines3, numpy, gymnasium and this package."""
+    of Python, torch, stable-baselines3, numpy, gymnasium and this package, and the folder and
+    model hash it started from (``init_from``)."""
     import os
     import platform
 
@@ -454,7 +514,7 @@ def training_record(args: TrainArgs, model: Any, wall_s: float, resumed: bool, c
 
     return {"command": command,
             "args": dataclasses.asdict(args), "seed": args.seed, "num_timesteps": int(model.num_timesteps),
-            "wall_s": round(wall_s, 1), "resumed": resumed,
+            "wall_s": round(wall_s, 1), "resumed": resumed, "init_from": init,
             "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                         "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
                         "python": platform.python_version(), "torch": torch.__version__,

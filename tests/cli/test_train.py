@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -163,6 +165,62 @@ def test_randomize_scale_sets_the_training_vehicles_ranges_and_refuses_bad_ones(
     assert not list(tmp_path.iterdir())
 
 
+SHIPPED_PPO = ROOT / "train" / "policies" / "ppo" / "voltage"
+
+
+@pytest.mark.slow
+def test_init_from_starts_from_the_named_seeds_weights_and_statistics(tmp_path: Path) -> None:
+    """A fine-tuning stage: ``--init-from`` with ``{seed}`` loads that seed's shipped weights (the
+    policy before the first update is the source's) and continues its observation statistics;
+    training.json records the folder and the hash of its model."""
+    import pickle
+
+    import torch
+    from stable_baselines3 import PPO
+
+    from train.learn import TrainArgs, init_source, run_vec_env, warm_start
+
+    source = SHIPPED_PPO / "s1"
+    assert main(["train", *SMALL, "--action-mode", "voltage", "--seed", "1", "--total-timesteps", "512",
+                 "--checkpoint-every", "512", "--eval-every", "512", "--out", str(tmp_path / "ft"),
+                 "--init-from", str(SHIPPED_PPO / "s{seed}")]) == 0
+    run = _run_dir(tmp_path / "ft")
+    record = json.loads((run / "training.json").read_text())
+    digest = hashlib.sha256((source / "model.zip").read_bytes()).hexdigest()
+    assert record["init_from"] == {"path": str(source), "model_sha256": digest}
+    with open(source / "vecnormalize.pkl", "rb") as f:
+        before = pickle.load(f).obs_rms.count
+    with open(run / "vecnormalize.pkl", "rb") as f:
+        after = pickle.load(f).obs_rms.count
+    assert after == before + 8 + 512  # the reset's 8 observations, then 512 steps: continued, not restarted
+    assert main(["train", "--resume", str(run)]) == 0  # a resumed session keeps the record of its start
+    assert json.loads((run / "training.json").read_text())["init_from"] == record["init_from"]
+
+    # before any update the networks are the source's, tensor for tensor
+    args = TrainArgs(action_mode="voltage", seed=1, n_envs=2, init_from=str(SHIPPED_PPO / "s{seed}"))
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    env = VecNormalize(run_vec_env(args, 2))
+    model = PPO("MlpPolicy", env, device="cpu", seed=1)
+    warm_start(model, env, init_source(args))
+    shipped = PPO.load(source / "model.zip", device="cpu").policy.state_dict()
+    for name, tensor in model.policy.state_dict().items():
+        assert torch.equal(tensor, shipped[name]), name
+
+
+def test_init_from_refuses_what_does_not_fit_naming_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = str(tmp_path / "runs")
+    cases = [(["--init-from", str(tmp_path / "none")], "no model.zip or vecnormalize.pkl"),
+             (["--algo", "sac", "--init-from", str(SHIPPED_PPO / "s0")], "holds a ppo model; this run trains sac"),
+             (["--net-arch", "32", "32", "--init-from", str(SHIPPED_PPO / "s0")],
+              r"its networks \(\[64, 64\]\) do not match this run's net_arch \[32, 32\]")]
+    for flags, message in cases:
+        argv = ["train", *SMALL, "--action-mode", "voltage", "--total-timesteps", "256", *flags, "--out", out]
+        assert main(argv) == 2
+        assert re.search(message, capsys.readouterr().err), message
+    assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").iterdir())  # no run folder left
+
+
 CONFIG = {"total_timesteps": 8192, "n_envs": 8, "n_steps": 64, "batch_size": 256, "n_epochs": 2, "horizon": 2.0,
           "checkpoint_every": 512, "eval_every": 4096, "eval_episodes": 2, "progress_bar": False}
 
@@ -296,7 +354,7 @@ def test_every_algorithm_and_mode_ships_every_seed_of_one_recipe() -> None:
             assert list(seeds) == list(range(len(seeds))) and all(r == recipes[0] for r in recipes), (algo, mode)
 
 
-def test_each_shipped_policy_is_the_recipe_its_command_names_in_the_repo() -> None:
+def test_each_shipped_policy_is_the_recipe_its_command_names_in_the_repo(monkeypatch: pytest.MonkeyPatch) -> None:
     """A recorded command re-run from a clone trains the same recipe: it names a config file of
     ``train/configs/`` whose fields (with the command's flags, or for an ``agv sweep`` trial its
     algorithm and seed) are the recorded arguments."""
@@ -307,6 +365,7 @@ def test_each_shipped_policy_is_the_recipe_its_command_names_in_the_repo() -> No
     from train.cli import build_parser
     from train.learn import TrainArgs, args_from_namespace
 
+    monkeypatch.chdir(ROOT)  # a recorded command names its files from the repo's root
     for algo, mode, seed in _shipped():
         record = json.loads((ROOT / "train" / "policies" / algo / mode / f"s{seed}" / "training.json").read_text())
         argv = shlex.split(record["command"])
@@ -327,6 +386,10 @@ def test_each_shipped_policy_is_the_recipe_its_command_names_in_the_repo() -> No
         recorded = {**dataclasses.asdict(TrainArgs()), **record["args"]}
         assert ({k: v for k, v in dataclasses.asdict(args).items() if k not in drop}
                 == {k: v for k, v in recorded.items() if k not in drop}), (algo, mode, seed)
+        if args.init_from:  # a fine-tuning stage: the very model it started from ships with it
+            source = ROOT / args.init_from.replace("{seed}", str(seed))
+            digest = hashlib.sha256((source / "model.zip").read_bytes()).hexdigest()
+            assert record["init_from"]["model_sha256"] == digest, (algo, mode, seed, source)
 
 
 @pytest.mark.parametrize(("algo", "mode", "seed"), _shipped())
