@@ -68,7 +68,9 @@ def learned_goals(rows: list[dict[str, Any]], mode: str = "voltage") -> list[dic
     within :data:`GOAL_RATIO` of the best scripted controller's (the lowest IQM there, all
     parameter sets); its mean steering total variation over all its episodes within
     :data:`GOAL_TV_RATIO` of STSMC ``default``'s (so the gain does not come from bang-bang
-    steering). Without STSMC ``default`` in the rows, ``tv_ratio`` and ``meets_goal`` are None."""
+    steering). Without STSMC ``default`` in the rows, ``tv_ratio`` and ``meets_goal`` are None.
+    ``speed_ratio`` (not part of the goal) is its mean speed RMS over the same episodes against
+    STSMC ``default``'s, None where either is missing."""
     mrows = [r for r in rows if r["mode"] == mode]
     scripted = sorted({r["controller"] for r in mrows if r.get("train_seed") is None})
     best: dict[str, tuple[str, float]] = {}
@@ -83,6 +85,7 @@ def learned_goals(rows: list[dict[str, Any]], mode: str = "voltage") -> list[dic
         return []
     ref = [r["steer_tv"] for r in mrows if r["controller"] == "stsmc-default"]
     ref_tv = float(np.mean(ref)) if ref else math.nan  # not run: the TV goal cannot be judged
+    ref_speed = _mean_speed_rms([r for r in mrows if r["controller"] == "stsmc-default"])
     out = []
     for c in dict.fromkeys(r["controller"] for r in mrows if r.get("train_seed") is not None):
         for seed in sorted({r["train_seed"] for r in mrows if r["controller"] == c}):
@@ -93,12 +96,22 @@ def learned_goals(rows: list[dict[str, Any]], mode: str = "voltage") -> list[dic
             entry = {"controller": c, "train_seed": int(seed), "episodes": len(mine),
                      "kept": int(sum(r["success"] for r in mine)), "ratio_to_best": ratios,
                      "steer_tv": tv, "tv_ratio": tv / ref_tv if ref_tv > 0 else None,
+                     "speed_ratio": _ratio(_mean_speed_rms(mine), ref_speed),
                      "best_scripted": {s: b[0] for s, b in best.items()}}
             entry["meets_goal"] = None if entry["tv_ratio"] is None else bool(
                 entry["kept"] == entry["episodes"] and ratios and all(v <= GOAL_RATIO for v in ratios.values())
                 and entry["tv_ratio"] <= GOAL_TV_RATIO)
             out.append(entry)
     return out
+
+
+def _mean_speed_rms(rows: list[dict[str, Any]]) -> float:
+    values = [float(r["speed_rms"]) for r in rows if r.get("speed_rms") is not None]
+    return float(np.mean(values)) if values else math.nan
+
+
+def _ratio(value: float, ref: float) -> float | None:
+    return value / ref if math.isfinite(value) and math.isfinite(ref) and ref > 0 else None
 
 
 def goal_table(goals: list[dict[str, Any]]) -> str:
@@ -108,16 +121,18 @@ def goal_table(goals: list[dict[str, Any]]) -> str:
     scen = list(goals[0]["ratio_to_best"])
     best = goals[0]["best_scripted"]
     lines = ["| learned | seed | episodes kept | " + " | ".join(f"{s} / {best[s]}" for s in scen)
-             + f" | steering TV / stsmc-default | goal (all kept, <= {GOAL_RATIO:g}x, TV <= {GOAL_TV_RATIO:g}x) |",
-             "|---|---|---|" + "---|" * len(scen) + "---|---|"]
+             + f" | steering TV / stsmc-default | goal (all kept, <= {GOAL_RATIO:g}x, TV <= {GOAL_TV_RATIO:g}x) "
+             "| speed RMS / stsmc-default (not in the goal) |",
+             "|---|---|---|" + "---|" * len(scen) + "---|---|---|"]
     for g in goals:
         cells = [f"{g['ratio_to_best'][s]:.2f}x" for s in scen]
         if g["tv_ratio"] is None:
             tv, verdict = "n/a", "n/a (stsmc-default did not run)"
         else:
             tv, verdict = f"{g['tv_ratio']:.2f}x", "met" if g["meets_goal"] else "missed"
+        speed = "n/a" if g.get("speed_ratio") is None else f"{g['speed_ratio']:.0f}x"
         lines.append(f"| {g['controller']} | {g['train_seed']} | {g['kept']}/{g['episodes']} | " + " | ".join(cells)
-                     + f" | {tv} | {verdict} |")
+                     + f" | {tv} | {verdict} | {speed} |")
     return "\n".join(lines)
 
 

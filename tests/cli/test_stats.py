@@ -247,7 +247,14 @@ def test_each_training_seed_is_judged_against_the_goal_and_the_spread_table_name
 
     unjudged = learned_goals([r for r in rows if r["controller"] != "stsmc-default"])
     assert all(g["tv_ratio"] is None and g["meets_goal"] is None for g in unjudged)
-    assert "| n/a | n/a (stsmc-default did not run) |" in goal_table(unjudged)
+    assert "| n/a | n/a (stsmc-default did not run) | n/a |" in goal_table(unjudged)
+    assert all(g["speed_ratio"] is None for g in goals.values())  # no speed_rms in these rows: not judged
+    # the speed RMS against STSMC default's, beside the goal (not part of it)
+    for r in rows:
+        r["speed_rms"] = 0.02 if r["controller"] == "stsmc-default" else 2.0
+    speed = {g["train_seed"]: g["speed_ratio"] for g in learned_goals(rows)}
+    assert speed == {t: pytest.approx(100.0) for t in range(4)}
+    assert goal_table(learned_goals(rows)).splitlines()[2].endswith("| met | 100x |")
     table = seed_table(rows, "voltage", seen={"constant_heading"})
     assert "| ppo | circle | unseen | 4 | 0.100 (s2) | 0.100 (s3) | 0.160 (s1) | 4/4 |" in table
     assert "| ppo | constant_heading | seen |" in table
