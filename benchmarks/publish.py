@@ -133,18 +133,35 @@ def publish_bench() -> list[Path]:
 
 
 def policies_table() -> str:
-    """Every shipped policy: algorithm, mode, training seed, steps and wall time from its
-    ``training.json``."""
+    """Every shipped policy: algorithm, mode, training seed, steps, wall time and command from its
+    ``training.json``; a policy fine-tuned from another (``init_from``) lists every stage, first
+    to last."""
     from train.trained import SHIPPED_ALGOS, default_policy_modes, policy_dir, shipped_seeds
 
     lines = ["| algorithm | mode | seed | steps | wall time [s] | command |", "|---|---|---|---|---|---|"]
     for algo in SHIPPED_ALGOS:
         for mode in default_policy_modes(algo):
             for seed in shipped_seeds(algo, mode):
-                rec = json.loads((policy_dir(algo, mode, seed) / "training.json").read_text())
-                lines.append(f"| {algo} | {mode} | {seed} | {rec['num_timesteps']:,} | {rec['wall_s']:.0f} | "
-                             f"`{rec['command']}` |")
+                stages = training_stages(policy_dir(algo, mode, seed))
+                steps = " + ".join(f"{rec['num_timesteps']:,}" for rec in stages)
+                wall = " + ".join(f"{rec['wall_s']:.0f}" for rec in stages)
+                command = ", then ".join(f"`{rec['command']}`" for rec in stages)
+                lines.append(f"| {algo} | {mode} | {seed} | {steps} | {wall} | {command} |")
     return "\n".join(lines)
+
+
+def training_stages(folder: Path) -> list[dict[str, Any]]:
+    """The ``training.json`` of a policy and of each run it started from (its ``init_from``, a
+    folder of this repo), first stage first."""
+    stages: list[dict[str, Any]] = []
+    while True:
+        rec = json.loads((folder / "training.json").read_text())
+        stages.insert(0, rec)
+        source = (rec.get("init_from") or {}).get("path")
+        if not source:
+            return stages
+        folder = ROOT / source
+        _require([folder / "training.json"])
 
 
 def publish_policies() -> list[Path]:

@@ -116,3 +116,23 @@ def test_fuzz_sample_finds_nothing_on_every_id_and_mode(tmp_path: Path) -> None:
     assert set(summary["ids"]) == set(agv_env.ENV_IDS) | set(agv_env.HIGHWAY_IDS)
     assert summary["generators"] == ["uniform", "out_of_range", "extreme", "sign_flip", "bang_bang"]
     print(res.stdout.splitlines()[0])  # how many sequences and steps it ran
+
+
+def test_policies_table_lists_every_stage_of_a_fine_tuned_policy(tmp_path: Path, publish: Any) -> None:
+    """A policy trained from another (``init_from``) is listed with each stage's steps, wall time
+    and command, first stage first; a recorded source that is missing is named."""
+    first, second = tmp_path / "first", tmp_path / "second"
+    for folder, rec in ((first, {"num_timesteps": 100, "wall_s": 10.0, "command": "agv train --seed 0"}),
+                        (second, {"num_timesteps": 50, "wall_s": 5.0, "command": "agv train --init-from first",
+                                  "init_from": {"path": str(first), "model_sha256": "0" * 64}})):
+        folder.mkdir()
+        (folder / "training.json").write_text(json.dumps(rec))
+    stages = publish.training_stages(second)
+    assert [s["num_timesteps"] for s in stages] == [100, 50]
+    assert [s["command"] for s in stages] == ["agv train --seed 0", "agv train --init-from first"]
+    (first / "training.json").unlink()
+    with pytest.raises(FileNotFoundError, match="first"):
+        publish.training_stages(second)
+    # a shipped policy trained in one stage is one stage
+    table = publish.policies_table()
+    assert "| ppo | voltage | 0 | 12,001,280 | " in table and ", then `" not in table
