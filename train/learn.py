@@ -120,7 +120,7 @@ class TrainArgs:
         "",
         "a run or policy folder (model.zip, vecnormalize.pkl) of the same algorithm and networks whose weights and "
         "observation statistics start this run, a fine-tuning stage ('{seed}' in it: this run's seed); "
-        "optimizers, reward scaling and replay buffer start afresh")
+        "optimizers, reward scaling, SAC's temperature and replay buffer start afresh")
     out: str = arg("runs", "folder the run folder is created in")
     progress_bar: bool = arg(True, "show a progress bar (tqdm / rich)")
 

@@ -176,7 +176,6 @@ def test_init_from_starts_from_the_named_seeds_weights_and_statistics(tmp_path: 
     import pickle
 
     import torch
-    from stable_baselines3 import PPO
 
     from train.learn import TrainArgs, init_source, run_vec_env, warm_start
 
@@ -196,16 +195,26 @@ def test_init_from_starts_from_the_named_seeds_weights_and_statistics(tmp_path: 
     assert main(["train", "--resume", str(run)]) == 0  # a resumed session keeps the record of its start
     assert json.loads((run / "training.json").read_text())["init_from"] == record["init_from"]
 
-    # before any update the networks are the source's, tensor for tensor
-    args = TrainArgs(action_mode="voltage", seed=1, n_envs=2, init_from=str(SHIPPED_PPO / "s{seed}"))
+    # before any update the networks are the source's, tensor for tensor (actors, critics and
+    # their targets for SAC and TD3)
     from stable_baselines3.common.vec_env import VecNormalize
 
-    env = VecNormalize(run_vec_env(args, 2))
-    model = PPO("MlpPolicy", env, device="cpu", seed=1)
-    warm_start(model, env, init_source(args))
-    shipped = PPO.load(source / "model.zip", device="cpu").policy.state_dict()
-    for name, tensor in model.policy.state_dict().items():
-        assert torch.equal(tensor, shipped[name]), name
+    from train.learn import algorithm_class, algorithm_kwargs
+
+    for algo in ("ppo", "sac", "td3"):
+        folder = ROOT / "train" / "policies" / algo / "voltage" / "s0"
+        shipped_args = json.loads((folder / "args.json").read_text())
+        args = TrainArgs(algo=algo, action_mode="voltage", seed=0, n_envs=2, batch_size=256,
+                         net_arch=shipped_args["net_arch"], init_from=str(folder.parent / "s{seed}"))
+        env = VecNormalize(run_vec_env(args, 2))
+        model = algorithm_class(algo)("MlpPolicy", env, **algorithm_kwargs(args, env.action_space), device="cpu",
+                                      seed=0)
+        warm_start(model, env, init_source(args))
+        shipped = algorithm_class(algo).load(folder / "model.zip", device="cpu").policy.state_dict()
+        assert model.policy.state_dict().keys() == shipped.keys()
+        for name, tensor in model.policy.state_dict().items():
+            assert torch.equal(tensor, shipped[name]), (algo, name)
+        env.close()
 
 
 def test_init_from_refuses_what_does_not_fit_naming_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
