@@ -83,20 +83,19 @@ def learned_goals(rows: list[dict[str, Any]], mode: str = "voltage") -> list[dic
             best[scenario] = (name, by[name])
     if not best:  # none of the named scenarios ran (e.g. only highway-env ids): no goal to judge
         return []
-    ref = [r["steer_tv"] for r in mrows if r["controller"] == "stsmc-default"]
-    ref_tv = float(np.mean(ref)) if ref else math.nan  # not run: the TV goal cannot be judged
-    ref_speed = _mean_speed_rms([r for r in mrows if r["controller"] == "stsmc-default"])
+    ref = [r for r in mrows if r["controller"] == "stsmc-default"]
+    ref_tv, ref_speed = _mean(ref, "steer_tv"), _mean(ref, "speed_rms")  # NaN if not run: not judged
     out = []
     for c in dict.fromkeys(r["controller"] for r in mrows if r.get("train_seed") is not None):
         for seed in sorted({r["train_seed"] for r in mrows if r["controller"] == c}):
             mine = [r for r in mrows if r["controller"] == c and r["train_seed"] == seed]
             ratios = {s: _iqm([r["lateral_score"] for r in mine if r["scenario"] == s]) / best[s][1]
                       for s in GOAL_SCENARIOS if s in best and any(r["scenario"] == s for r in mine)}
-            tv = float(np.mean([r["steer_tv"] for r in mine]))
+            tv = _mean(mine, "steer_tv")
             entry = {"controller": c, "train_seed": int(seed), "episodes": len(mine),
                      "kept": int(sum(r["success"] for r in mine)), "ratio_to_best": ratios,
-                     "steer_tv": tv, "tv_ratio": tv / ref_tv if ref_tv > 0 else None,
-                     "speed_ratio": _ratio(_mean_speed_rms(mine), ref_speed),
+                     "steer_tv": tv, "tv_ratio": _ratio(tv, ref_tv),
+                     "speed_ratio": _ratio(_mean(mine, "speed_rms"), ref_speed),
                      "best_scripted": {s: b[0] for s, b in best.items()}}
             entry["meets_goal"] = None if entry["tv_ratio"] is None else bool(
                 entry["kept"] == entry["episodes"] and ratios and all(v <= GOAL_RATIO for v in ratios.values())
@@ -105,8 +104,9 @@ def learned_goals(rows: list[dict[str, Any]], mode: str = "voltage") -> list[dic
     return out
 
 
-def _mean_speed_rms(rows: list[dict[str, Any]]) -> float:
-    values = [float(r["speed_rms"]) for r in rows if r.get("speed_rms") is not None]
+def _mean(rows: list[dict[str, Any]], metric: str) -> float:
+    """The mean of ``metric`` over the rows that have it; NaN where none has."""
+    values = [float(r[metric]) for r in rows if r.get(metric) is not None]
     return float(np.mean(values)) if values else math.nan
 
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from train.cli import main
-from train.trained import SHIPPED_FILES
+from train.trained import SHIPPED_FILES, policy_dir
 
 ROOT = Path(__file__).resolve().parents[2]
 SMALL = ["--n-envs", "8", "--n-steps", "64", "--batch-size", "256", "--n-epochs", "2", "--horizon", "2",
@@ -165,7 +165,7 @@ def test_randomize_scale_sets_the_training_vehicles_ranges_and_refuses_bad_ones(
     assert not list(tmp_path.iterdir())
 
 
-SHIPPED_PPO = ROOT / "train" / "policies" / "ppo" / "voltage"
+SHIPPED_PPO = policy_dir("ppo", "voltage", 0).parent
 
 
 @pytest.mark.slow
@@ -202,7 +202,7 @@ def test_init_from_starts_from_the_named_seeds_weights_and_statistics(tmp_path: 
     from train.learn import algorithm_class, algorithm_kwargs
 
     for algo in ("ppo", "sac", "td3"):
-        folder = ROOT / "train" / "policies" / algo / "voltage" / "s0"
+        folder = policy_dir(algo, "voltage", 0)
         shipped_args = json.loads((folder / "args.json").read_text())
         args = TrainArgs(algo=algo, action_mode="voltage", seed=0, n_envs=2, batch_size=256,
                          net_arch=shipped_args["net_arch"], init_from=str(folder.parent / "s{seed}"))
