@@ -1,6 +1,7 @@
 """The shared pieces of the structure: the immutable config, the validators' one error format,
 resolve_env, the public core, the controller registry, --help from field metadata, agv kernels,
-results.csv's missing values, the plots of what ran, and publishing results into the docs."""
+results.csv's missing values, the plots of what ran, publishing results into the docs, and the
+layout that docs/development.md gives."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import csv
 import dataclasses
 import io
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -200,3 +202,36 @@ def test_publish_rewrites_the_readme_table_between_its_markers(tmp_path: Path, p
     text = (ROOT / "README.md").read_text()
     inner = text.split(publish.START)[1].split(publish.END)[0]
     assert inner.strip().startswith("| voltage |") and inner.count("\n|") >= 10
+
+
+def _layout_sections() -> dict[str, str]:
+    """docs/development.md's layout block, split by its top-level folders (``agv_env/``: text)."""
+    doc = (ROOT / "docs" / "development.md").read_text()
+    block = doc.split("## Layout", 1)[1].split("```", 2)[1]
+    sections: dict[str, str] = {}
+    top = ""
+    for line in block.splitlines():
+        m = re.match(r"(\w+)/\s", line + " ")
+        if m:
+            top = m.group(1)
+        sections[top] = sections.get(top, "") + line + "\n"
+    return sections
+
+
+@pytest.mark.parametrize("package", ["agv_env", "controllers", "train", "benchmarks"])
+def test_the_layout_in_the_docs_names_every_module_and_only_modules_that_exist(package: str) -> None:
+    text = _layout_sections()[package]
+    here = ROOT / package
+    modules = {f.name for f in here.glob("*.py") if not f.name.startswith("__")}
+    folders = {f.name + "/" for f in here.iterdir() if f.is_dir() and not f.name.startswith("__")}
+    missing = sorted(name for name in modules | folders if not re.search(rf"(?<![\w/]){re.escape(name)}", text))
+    assert not missing, f"docs/development.md's layout does not name {missing} of {package}/"
+    named = set(re.findall(r"(?<![\w/.])(\w+\.py)\b", text)) - {"setup.py"}
+    stale = sorted(name for name in named if not (here / name).is_file())
+    assert not stale, f"docs/development.md's layout names {stale} under {package}/, which do not exist"
+
+
+def test_modules_are_under_500_lines_but_the_two_the_layout_names() -> None:
+    long = sorted(str(f.relative_to(ROOT)) for package in ("agv_env", "controllers", "train")
+                  for f in (ROOT / package).rglob("*.py") if len(f.read_text().splitlines()) >= 500)
+    assert long == ["agv_env/_kernels.py", "train/learn.py"], long

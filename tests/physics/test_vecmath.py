@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from numba import njit
 
 from agv_env import vecmath as VM
@@ -71,6 +72,7 @@ def test_fmin_fmax_clip_return_what_the_builtins_return() -> None:
                     mine == builtin and math.copysign(1, mine) == math.copysign(1, builtin)), (a, b)
 
 
+@pytest.mark.slow  # 3-6 s with a cold numba cache (the durations of a fresh CI run)
 def test_body_loop_is_vectorized() -> None:
     """The speed of the vector envs rests on this loop running packed (AVX) arithmetic; a change
     that stops the compiler vectorizing it (a call, a branch it cannot turn into a select, one
