@@ -223,7 +223,7 @@ def test_the_layout_in_the_docs_names_every_module_and_only_modules_that_exist(p
     text = _layout_sections()[package]
     here = ROOT / package
     modules = {f.name for f in here.glob("*.py") if not f.name.startswith("__")}
-    folders = {f.name + "/" for f in here.iterdir() if f.is_dir() and not f.name.startswith("__")}
+    folders = {f.name + "/" for f in here.iterdir() if f.is_dir() and not f.name.startswith(("__", "."))}
     missing = sorted(name for name in modules | folders if not re.search(rf"(?<![\w/]){re.escape(name)}", text))
     assert not missing, f"docs/development.md's layout does not name {missing} of {package}/"
     named = set(re.findall(r"(?<![\w/.])(\w+\.py)\b", text)) - {"setup.py"}
