@@ -141,7 +141,7 @@ def test_per_scenario_iqm_and_ci_equal_rliables(case) -> None:  # type: ignore[n
         assert entry["runs"] == (TRAIN_SEEDS if learned else SEEDS)  # the CI is over training seeds
 
 
-@pytest.mark.slow  # 3-6 s with a cold numba cache (the durations of a fresh CI run)
+@pytest.mark.slow  # 3-6 s in a cold-cache run of the suite (pytest --durations)
 def test_probability_of_improvement_equals_rliables(case) -> None:  # type: ignore[no-untyped-def]
     from rliable import metrics
 

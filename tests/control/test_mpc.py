@@ -98,7 +98,7 @@ def test_bad_mpc_options_are_refused() -> None:
     assert math.isfinite(MPC(WEIGHTS).rate_limit)
 
 
-@pytest.mark.slow  # 3-6 s with a cold numba cache (the durations of a fresh CI run)
+@pytest.mark.slow  # 3-6 s in a cold-cache run of the suite (pytest --durations)
 def test_the_time_varying_condensation_equals_the_time_invariant_one_at_a_constant_speed() -> None:
     from controllers import _kernels as K
 

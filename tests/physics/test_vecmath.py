@@ -72,7 +72,7 @@ def test_fmin_fmax_clip_return_what_the_builtins_return() -> None:
                     mine == builtin and math.copysign(1, mine) == math.copysign(1, builtin)), (a, b)
 
 
-@pytest.mark.slow  # 3-6 s with a cold numba cache (the durations of a fresh CI run)
+@pytest.mark.slow  # 3-6 s in a cold-cache run of the suite (pytest --durations)
 def test_body_loop_is_vectorized() -> None:
     """The speed of the vector envs rests on this loop running packed (AVX) arithmetic; a change
     that stops the compiler vectorizing it (a call, a branch it cannot turn into a select, one
