@@ -145,9 +145,15 @@ def policies_table() -> str:
                 stages = training_stages(policy_dir(algo, mode, seed))
                 steps = " + ".join(f"{rec['num_timesteps']:,}" for rec in stages)
                 wall = " + ".join(f"{rec['wall_s']:.0f}" for rec in stages)
-                command = ", then ".join(f"`{rec['command']}`" for rec in stages)
+                command = ", then ".join(_commands(rec) for rec in stages)
                 lines.append(f"| {algo} | {mode} | {seed} | {steps} | {wall} | {command} |")
     return "\n".join(lines)
+
+
+def _commands(record: dict[str, Any]) -> str:
+    """A run's command, with each ``--resume`` session after it."""
+    first, *resumes = record.get("sessions") or [record["command"]]
+    return ", resumed by ".join(f"`{c}`" if c else "(not recorded)" for c in [first, *resumes])
 
 
 def training_stages(folder: Path) -> list[dict[str, Any]]:

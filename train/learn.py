@@ -6,7 +6,8 @@
     agv train --resume runs/<run>          # continue an interrupted run from its last checkpoint
     agv train --scenario agv_env/Highway-v0 --n-envs 8 --batch-size 256   # a highway-env id
 
-Every run writes ``<out>/<scenario>__<mode>__<algo>__s<seed>__<time>/``: ``args.json``, ``tb/``
+Every run writes ``<out>/<scenario>__<mode>__<algo>__s<seed>__<time>/``: ``args.json``,
+``sessions.json`` (the command of each session, the one that started the run first), ``tb/``
 (TensorBoard), ``checkpoints/<timesteps>/`` (:mod:`train.checkpoints`: the model with its
 optimizers, the VecNormalize statistics, the training env mid-episode, SAC's and TD3's replay
 buffer, the timestep count and the RNG states; ``latest.json`` names the newest complete one),
@@ -129,6 +130,7 @@ LR_SCHEDULES = ("constant", "linear")
 ALGOS = ("ppo", "sac", "td3")
 OFF_POLICY = ("sac", "td3")
 INIT_FILE = "init_from.json"  # in a run folder: the folder and model hash its weights started from
+SESSIONS_FILE = "sessions.json"  # in a run folder: the command of each session, the one that started it first
 
 
 class LinearSchedule:
@@ -389,6 +391,7 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
+    sessions: list[str | None] = []
     if resume is not None:
         run_dir = Path(resume)
         try:
@@ -396,12 +399,17 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
         except (OSError, ValueError, TypeError) as exc:
             raise ValueError(f"{str(run_dir)!r} is not a run folder (no readable args.json): {exc}") from exc
         ckpt = latest_checkpoint(run_dir)
+        # a run from before the sessions file began with a command that was not recorded
+        sessions = (json.loads((run_dir / SESSIONS_FILE).read_text()) if (run_dir / SESSIONS_FILE).is_file()
+                    else [None])
     else:
         validate(args)
         run_dir = Path(args.out) / (name or run_name(args))
         run_dir.mkdir(parents=True, exist_ok=False)
         write_json_atomic(run_dir / "args.json", dataclasses.asdict(args))
         ckpt = None
+    sessions.append(command)  # the command of every session of the run, first the one that started it
+    write_json_atomic(run_dir / SESSIONS_FILE, sessions)
 
     # --- seeding: everything random below draws from these ---------------------------------
     set_random_seed(args.seed)  # Python, numpy, torch
@@ -461,7 +469,7 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
     save_model(run_dir, model)
     init = json.loads((run_dir / INIT_FILE).read_text()) if (run_dir / INIT_FILE).is_file() else None
     write_json_atomic(run_dir / "training.json",
-                      training_record(args, model, clock(), ckpt is not None, command, init))
+                      training_record(args, model, clock(), ckpt is not None, sessions, init))
     plot_curve(run_dir)
     return run_dir
 
@@ -497,11 +505,12 @@ def algorithm_kwargs(args: TrainArgs, action_space: Any) -> dict[str, Any]:
     return {**off, "action_noise": noise}
 
 
-def training_record(args: TrainArgs, model: Any, wall_s: float, resumed: bool, command: str | None,
+def training_record(args: TrainArgs, model: Any, wall_s: float, resumed: bool, sessions: list[str | None],
                     init: dict[str, Any] | None = None) -> dict[str, Any]:
-    """What produced a run: the command, seed, timesteps, wall time, the machine and the versions
-    of Python, torch, stable-baselines3, numpy, gymnasium and this package, and the folder and
-    model hash it started from (``init_from``)."""
+    """What produced a run: the command that started it (``command``) and that of every session
+    (``sessions``: the start, then each ``--resume``), seed, timesteps, wall time, the machine and
+    the versions of Python, torch, stable-baselines3, numpy, gymnasium and this package, and the
+    folder and model hash it started from (``init_from``)."""
     import os
     import platform
 
@@ -512,7 +521,7 @@ def training_record(args: TrainArgs, model: Any, wall_s: float, resumed: bool, c
 
     import agv_env
 
-    return {"command": command,
+    return {"command": sessions[0], "sessions": sessions,
             "args": dataclasses.asdict(args), "seed": args.seed, "num_timesteps": int(model.num_timesteps),
             "wall_s": round(wall_s, 1), "resumed": resumed, "init_from": init,
             "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),

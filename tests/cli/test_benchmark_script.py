@@ -136,3 +136,12 @@ def test_policies_table_lists_every_stage_of_a_fine_tuned_policy(tmp_path: Path,
     # a shipped policy trained in one stage is one stage
     table = publish.policies_table()
     assert "| ppo | voltage | 0 | 12,001,280 | " in table and ", then `" not in table
+
+
+def test_policies_table_names_the_command_that_started_a_resumed_run(publish: Any) -> None:
+    """A resumed run is listed by the command that started it, then each ``--resume``; a run from
+    before ``sessions`` was recorded keeps its one command."""
+    start, resume = "agv train --config train/configs/sac_voltage.json --seed 1", "agv train --resume runs/r"
+    assert publish._commands({"command": start, "sessions": [start, resume]}) == f"`{start}`, resumed by `{resume}`"
+    assert publish._commands({"command": start}) == f"`{start}`"
+    assert publish._commands({"command": None, "sessions": [None, resume]}) == f"(not recorded), resumed by `{resume}`"

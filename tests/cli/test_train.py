@@ -6,6 +6,7 @@ import hashlib
 import json
 import os
 import re
+import shlex
 import signal
 import subprocess
 import sys
@@ -333,6 +334,9 @@ def test_sigkilled_run_resumes_bit_for_bit_like_the_uninterrupted_one(tmp_path: 
     record = json.loads((run / "training.json").read_text())
     # the wall time of both sessions: past what the killed one had reached, within the real time
     assert record["resumed"] and killed_at < record["wall_s"] < elapsed
+    # the record names the command that started the run, not only the one that finished it
+    assert record["command"].startswith("agv train --config ") and record["command"].endswith("run.json")
+    assert record["sessions"] == [record["command"], "agv " + shlex.join(["train", "--resume", str(run)])]
     # weights, optimizer state, last observation, VecNormalize statistics and RNG states
     _assert_same(_final_state(run), uninterrupted)
     # and the evaluation log spans both sessions (CONFIG evaluates every 4096 steps)
