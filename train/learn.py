@@ -384,7 +384,8 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
     """Train (or resume) a run; returns its folder.
 
     :param resume: a run folder to continue from its last checkpoint (its ``args.json`` is the run)
-    :param command: the command line that started it, recorded in ``training.json``
+    :param command: this session's command line, added to the run's ``sessions.json`` (and so to
+        ``training.json``)
     :param name: the run folder's name under ``args.out`` (default :func:`run_name`: scenarios,
         mode, algorithm, seed and start time)
     """
