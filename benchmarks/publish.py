@@ -152,8 +152,8 @@ def policies_table() -> str:
 
 def _commands(record: dict[str, Any]) -> str:
     """A run's command, with each ``--resume`` session after it."""
-    first, *resumes = record.get("sessions") or [record["command"]]
-    return ", resumed by ".join(f"`{c}`" if c else "(not recorded)" for c in [first, *resumes])
+    sessions = record.get("sessions") or [record["command"]]
+    return ", resumed by ".join(f"`{c}`" if c else "(not recorded)" for c in sessions)
 
 
 def training_stages(folder: Path) -> list[dict[str, Any]]:

@@ -409,7 +409,7 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
         run_dir.mkdir(parents=True, exist_ok=False)
         write_json_atomic(run_dir / "args.json", dataclasses.asdict(args))
         ckpt = None
-    sessions.append(command)  # the command of every session of the run, first the one that started it
+    sessions.append(command)
     write_json_atomic(run_dir / SESSIONS_FILE, sessions)
 
     # --- seeding: everything random below draws from these ---------------------------------
@@ -470,7 +470,7 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
     save_model(run_dir, model)
     init = json.loads((run_dir / INIT_FILE).read_text()) if (run_dir / INIT_FILE).is_file() else None
     write_json_atomic(run_dir / "training.json",
-                      training_record(args, model, clock(), ckpt is not None, sessions, init))
+                      training_record(args, model, clock(), sessions, init))
     plot_curve(run_dir)
     return run_dir
 
@@ -506,7 +506,7 @@ def algorithm_kwargs(args: TrainArgs, action_space: Any) -> dict[str, Any]:
     return {**off, "action_noise": noise}
 
 
-def training_record(args: TrainArgs, model: Any, wall_s: float, resumed: bool, sessions: list[str | None],
+def training_record(args: TrainArgs, model: Any, wall_s: float, sessions: list[str | None],
                     init: dict[str, Any] | None = None) -> dict[str, Any]:
     """What produced a run: the command that started it (``command``) and that of every session
     (``sessions``: the start, then each ``--resume``), seed, timesteps, wall time, the machine and
@@ -524,7 +524,7 @@ def training_record(args: TrainArgs, model: Any, wall_s: float, resumed: bool, s
 
     return {"command": sessions[0], "sessions": sessions,
             "args": dataclasses.asdict(args), "seed": args.seed, "num_timesteps": int(model.num_timesteps),
-            "wall_s": round(wall_s, 1), "resumed": resumed, "init_from": init,
+            "wall_s": round(wall_s, 1), "resumed": len(sessions) > 1, "init_from": init,
             "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                         "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
                         "python": platform.python_version(), "torch": torch.__version__,
