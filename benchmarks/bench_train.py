@@ -11,7 +11,8 @@ VecNormalize. Target: ours >= 1.2x Pendulum's env-steps/s (the env is never the 
     python benchmarks/bench_train.py --rollouts 1 --n-envs 8 --n-steps 32 --batch-size 128 --epochs 1  # smoke
 
 SAC and TD3 run the settings of ``train/configs/{sac,td3}_voltage.json`` (8 sub-envs, MlpPolicy
-256x256, batch 256, 1 gradient step per vector step of 8 transitions) for ``--off-policy-steps`` env steps after
+256x256, batch 256, 1 gradient step per vector step of 8 transitions, and the smoothness terms
+of train/smooth.py where the config sets them) for ``--off-policy-steps`` env steps after
 their ``learning_starts`` (1,000 here) on both envs, so the ratio says what the env costs beside
 the updates, which dominate.
 """
@@ -19,6 +20,7 @@ the updates, which dominate.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -114,12 +116,25 @@ def measure_off_policy(algo: str, make_env: Any, steps: int) -> dict[str, float]
         "MlpPolicy", env, batch_size=OFF_POLICY["batch_size"], gradient_steps=OFF_POLICY["gradient_steps"],
         learning_starts=OFF_POLICY["learning_starts"], buffer_size=100_000, seed=0, device="cpu", verbose=0,
         policy_kwargs={"net_arch": OFF_POLICY["net_arch"]}, **extra)
+    smooth = smoothness(algo)
+    if smooth:
+        from train.smooth import add_smoothness
+
+        add_smoothness(model, *smooth)
     model.learn(OFF_POLICY["learning_starts"] + OFF_POLICY["n_envs"] * 8)  # warm up past learning_starts
     timer.seconds = 0.0
     t0 = time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)
     wall = time.perf_counter() - t0
     return {"env_steps_per_s": steps / wall, "wall_s": wall, "env_s": timer.seconds}
+
+
+def smoothness(algo: str) -> tuple[float, float, float] | None:
+    """The smoothness terms (temporal, spatial, sigma) of ``algo``'s shipped voltage config, or None."""
+    path = Path(__file__).resolve().parents[1] / "train" / "configs" / f"{algo}_voltage.json"
+    config = json.loads(path.read_text())
+    terms = (config.get("smooth_temporal", 0.0), config.get("smooth_spatial", 0.0), config.get("smooth_sigma", 0.05))
+    return terms if terms[0] or terms[1] else None
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -150,7 +165,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                                                                 randomize=True), args.off_policy_steps)
             b = measure_off_policy(algo, lambda: make_vec_env(lambda: gym.make("Pendulum-v1"), n_envs=n, seed=0),
                                    args.off_policy_steps)
-            result["off_policy"][algo] = {"agv_env": a, "pendulum": b,
+            result["off_policy"][algo] = {"agv_env": a, "pendulum": b, "smoothness": smoothness(algo),
                                           "ratio": a["env_steps_per_s"] / b["env_steps_per_s"]}
     print(render_table(result))
     path = Path(args.out) / "bench_train.json"
@@ -180,7 +195,9 @@ def render_table(result: dict[str, Any]) -> str:
                   "| algorithm | agv_env env-steps/s | Pendulum-v1 env-steps/s | ratio | agv_env env step [s] |",
                   "|---|---|---|---|---|"]
         for algo, r in off.items():
-            lines.append(f"| {algo} | {r['agv_env']['env_steps_per_s']:,.0f} | {r['pendulum']['env_steps_per_s']:,.0f} "
+            terms = r.get("smoothness")
+            name = f"{algo} (smoothness {terms[0]:g} / {terms[1]:g})" if terms else algo
+            lines.append(f"| {name} | {r['agv_env']['env_steps_per_s']:,.0f} | {r['pendulum']['env_steps_per_s']:,.0f} "
                          f"| {r['ratio']:.2f}x | {r['agv_env']['env_s']:.2f} |")
     return "\n".join(lines)
 

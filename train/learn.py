@@ -54,6 +54,7 @@ from train.checkpoints import (
     take_snapshot,
 )
 from train.plots import plot_curve
+from train.smooth import add_smoothness
 
 
 def arg(default: Any, help: str) -> Any:
@@ -110,6 +111,11 @@ class TrainArgs:
     gradient_steps: int = arg(1, "SAC, TD3: gradient steps per update (-1: one per transition collected)")
     tau: float = arg(0.005, "SAC, TD3: soft update coefficient of the target networks")
     action_noise: float = arg(0.1, "TD3: std of the Gaussian exploration noise on the normalized action")
+    smooth_temporal: float = arg(
+        0.0, "SAC, TD3: weight of the temporal smoothness term on the actor (CAPS, train/smooth.py; 0: off)")
+    smooth_spatial: float = arg(
+        0.0, "SAC, TD3: weight of the spatial smoothness term on the actor (CAPS, train/smooth.py; 0: off)")
+    smooth_sigma: float = arg(0.05, "SAC, TD3: std of the spatial term's perturbation [normalized observation units]")
     checkpoint_every: int = arg(
         100_000,
         "checkpoint interval [env steps]; at most this much is lost on an interruption")
@@ -202,6 +208,13 @@ def validate(args: TrainArgs) -> None:
         raise ValueError(f"tau must be in (0, 1], got {args.tau!r}")
     if not (math.isfinite(args.action_noise) and args.action_noise >= 0.0):
         raise ValueError(f"action_noise must be a finite std >= 0, got {args.action_noise!r}")
+    for name in ("smooth_temporal", "smooth_spatial"):
+        if not (math.isfinite(getattr(args, name)) and getattr(args, name) >= 0.0):
+            raise ValueError(f"{name} must be a finite weight >= 0, got {getattr(args, name)!r}")
+    if not (math.isfinite(args.smooth_sigma) and args.smooth_sigma > 0.0):
+        raise ValueError(f"smooth_sigma must be a finite std > 0, got {args.smooth_sigma!r}")
+    if args.algo == "ppo" and (args.smooth_temporal or args.smooth_spatial):
+        raise ValueError("smooth_temporal and smooth_spatial regularize an off-policy actor: algo sac or td3, not ppo")
     if args.algo == "ppo" and args.batch_size > args.n_steps * args.n_envs:
         raise ValueError(f"batch_size ({args.batch_size}) must be <= n_steps * n_envs ({args.n_steps * args.n_envs})")
     if not isinstance(args.env_options, dict):
@@ -447,6 +460,8 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
         state = json.loads((ckpt / "state.json").read_text())
         restore_rng_state(state["rng"], env, envs=saved is None)
         wall0 = float(state.get("wall_s", 0.0))
+    if args.smooth_temporal or args.smooth_spatial:  # on the optimizer, not in the file: again after a load
+        add_smoothness(model, args.smooth_temporal, args.smooth_spatial, args.smooth_sigma)
     start = time.perf_counter()
 
     def clock() -> float:  # training wall time over every session of the run [s]

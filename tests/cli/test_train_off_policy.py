@@ -1,6 +1,7 @@
 """`agv train --algo sac|td3`: the same guarantees as PPO's (tests/cli/test_train.py): a short
 run retrains to the same weights, and a SIGKILLed run resumes with its replay buffer and ends bit
-for bit where the uninterrupted one does."""
+for bit where the uninterrupted one does. SAC's runs here have the smoothness terms of train/smooth.py
+on, TD3's not, so a resume that forgot to put them back would differ."""
 
 from __future__ import annotations
 
@@ -22,11 +23,12 @@ ALGOS = ("sac", "td3")
 CONFIG = {"total_timesteps": 3200, "n_envs": 4, "batch_size": 64, "horizon": 2.0, "learning_starts": 200,
           "buffer_size": 5000, "net_arch": [32, 32], "checkpoint_every": 400, "eval_every": 1600, "eval_episodes": 2,
           "progress_bar": False}
+SMOOTH = {"sac": {"smooth_temporal": 0.1, "smooth_spatial": 0.1}, "td3": {}}
 
 
 def _config(tmp: Path, algo: str) -> Path:
     cfg = tmp / f"{algo}.json"
-    cfg.write_text(json.dumps({**CONFIG, "algo": algo, "out": str(tmp / "runs")}))
+    cfg.write_text(json.dumps({**CONFIG, **SMOOTH[algo], "algo": algo, "out": str(tmp / "runs")}))
     return cfg
 
 
@@ -148,6 +150,10 @@ def test_off_policy_fields_are_checked() -> None:
     assert main(["train", "--algo", "sac", "--tau", "0"]) == 2
     assert main(["train", "--algo", "td3", "--action-noise", "-1"]) == 2
     assert main(["train", "--algo", "sac", "--gradient-steps", "0"]) == 2
+    assert main(["train", "--algo", "sac", "--smooth-temporal", "-0.1"]) == 2
+    assert main(["train", "--algo", "sac", "--smooth-spatial", "nan"]) == 2
+    assert main(["train", "--algo", "td3", "--smooth-sigma", "0"]) == 2
+    assert main(["train", "--algo", "ppo", "--smooth-temporal", "0.1"]) == 2
 
 
 @pytest.mark.slow
