@@ -20,7 +20,6 @@ the updates, which dominate.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -95,7 +94,8 @@ def measure(make_env: Any, args: argparse.Namespace) -> dict[str, float]:
 OFF_POLICY = {"n_envs": 8, "batch_size": 256, "gradient_steps": 1, "learning_starts": 1000, "net_arch": [256, 256]}
 
 
-def measure_off_policy(algo: str, make_env: Any, steps: int) -> dict[str, float]:
+def measure_off_policy(algo: str, make_env: Any, steps: int,
+                       smooth: tuple[float, float, float] | None = None) -> dict[str, float]:
     """env-steps/s of SAC or TD3 (:data:`OFF_POLICY` settings) over ``steps`` env steps after the
     warm-up of ``learning_starts`` random steps."""
     import numpy as np
@@ -116,7 +116,6 @@ def measure_off_policy(algo: str, make_env: Any, steps: int) -> dict[str, float]
         "MlpPolicy", env, batch_size=OFF_POLICY["batch_size"], gradient_steps=OFF_POLICY["gradient_steps"],
         learning_starts=OFF_POLICY["learning_starts"], buffer_size=100_000, seed=0, device="cpu", verbose=0,
         policy_kwargs={"net_arch": OFF_POLICY["net_arch"]}, **extra)
-    smooth = smoothness(algo)
     if smooth:
         from train.smooth import add_smoothness
 
@@ -131,10 +130,11 @@ def measure_off_policy(algo: str, make_env: Any, steps: int) -> dict[str, float]
 
 def smoothness(algo: str) -> tuple[float, float, float] | None:
     """The smoothness terms (temporal, spatial, sigma) of ``algo``'s shipped voltage config, or None."""
+    from train.learn import args_from_namespace  # the config read as agv train reads it, defaults included
+
     path = Path(__file__).resolve().parents[1] / "train" / "configs" / f"{algo}_voltage.json"
-    config = json.loads(path.read_text())
-    terms = (config.get("smooth_temporal", 0.0), config.get("smooth_spatial", 0.0), config.get("smooth_sigma", 0.05))
-    return terms if terms[0] or terms[1] else None
+    a = args_from_namespace(argparse.Namespace(config=str(path)))
+    return (a.smooth_temporal, a.smooth_spatial, a.smooth_sigma) if a.smooth_temporal or a.smooth_spatial else None
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -161,11 +161,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.off_policy_steps > 0:
         n = OFF_POLICY["n_envs"]
         for algo in ("sac", "td3"):
+            smooth = smoothness(algo)
             a = measure_off_policy(algo, lambda: TrackingVecEnv(n, full_info=False, scenario="random_road",
-                                                                randomize=True), args.off_policy_steps)
+                                                                randomize=True), args.off_policy_steps, smooth)
             b = measure_off_policy(algo, lambda: make_vec_env(lambda: gym.make("Pendulum-v1"), n_envs=n, seed=0),
-                                   args.off_policy_steps)
-            result["off_policy"][algo] = {"agv_env": a, "pendulum": b, "smoothness": smoothness(algo),
+                                   args.off_policy_steps, smooth)
+            result["off_policy"][algo] = {"agv_env": a, "pendulum": b, "smoothness": smooth,
                                           "ratio": a["env_steps_per_s"] / b["env_steps_per_s"]}
     print(render_table(result))
     path = Path(args.out) / "bench_train.json"

@@ -208,9 +208,9 @@ def validate(args: TrainArgs) -> None:
         raise ValueError(f"tau must be in (0, 1], got {args.tau!r}")
     if not (math.isfinite(args.action_noise) and args.action_noise >= 0.0):
         raise ValueError(f"action_noise must be a finite std >= 0, got {args.action_noise!r}")
-    for name in ("smooth_temporal", "smooth_spatial"):
-        if not (math.isfinite(getattr(args, name)) and getattr(args, name) >= 0.0):
-            raise ValueError(f"{name} must be a finite weight >= 0, got {getattr(args, name)!r}")
+    for name, weight in (("smooth_temporal", args.smooth_temporal), ("smooth_spatial", args.smooth_spatial)):
+        if not (math.isfinite(weight) and weight >= 0.0):
+            raise ValueError(f"{name} must be a finite weight >= 0, got {weight!r}")
     if not (math.isfinite(args.smooth_sigma) and args.smooth_sigma > 0.0):
         raise ValueError(f"smooth_sigma must be a finite std > 0, got {args.smooth_sigma!r}")
     if args.algo == "ppo" and (args.smooth_temporal or args.smooth_spatial):
