@@ -468,14 +468,14 @@ def test_bench_train_smoke(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_rl_zoo_trains_on_the_ids_with_the_shipped_hyperparams(tmp_path: Path) -> None:
     conf = ROOT / "train" / "hyperparams" / "ppo.yml"
-    res = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "agv_env/RandomRoad-v0",
+    res = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "agv_env/Tracking-v0",
                           "--gym-packages", "agv_env", "-conf", str(conf), "-n", "8192", "--seed", "0",
                           "--eval-freq", "-1", "--log-folder", str(tmp_path)], capture_output=True, text=True,
                          timeout=600, cwd=tmp_path)
     assert res.returncode == 0, res.stderr[-2000:]
     assert "total_timesteps | 8192" in res.stdout
     (run,) = (tmp_path / "ppo").iterdir()
-    assert (run / "agv_env-RandomRoad-v0.zip").exists()
+    assert (run / "agv_env-Tracking-v0.zip").exists()
 
 
 @pytest.mark.slow

@@ -160,10 +160,10 @@ def test_off_policy_fields_are_checked() -> None:
 @pytest.mark.parametrize("algo", ALGOS)
 def test_rl_zoo_trains_sac_and_td3_on_the_ids_with_the_shipped_hyperparams(tmp_path: Path, algo: str) -> None:
     conf = ROOT / "train" / "hyperparams" / f"{algo}.yml"
-    res = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", "agv_env/RandomRoad-v0",
+    res = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", "agv_env/Tracking-v0",
                           "--gym-packages", "agv_env", "-conf", str(conf), "-n", "600", "--seed", "0",
                           "--eval-freq", "-1", "-params", "learning_starts:200", "--log-folder", str(tmp_path)],
                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert res.returncode == 0, res.stderr[-2000:]
     (run,) = (tmp_path / algo).iterdir()
-    assert (run / "agv_env-RandomRoad-v0.zip").exists()
+    assert (run / "agv_env-Tracking-v0.zip").exists()

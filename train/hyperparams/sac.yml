@@ -1,10 +1,13 @@
-# rl-baselines3-zoo hyperparameters of SAC for the agv_env ids (those of
-# train/configs/sac_voltage.json, see docs/training.md): python -m rl_zoo3.train --algo sac \
-#     --env agv_env/RandomRoad-v0 --gym-packages agv_env -conf train/hyperparams/sac.yml
+# rl-baselines3-zoo hyperparameters of SAC for the agv_env ids: those of the shipped voltage recipe
+# (train/configs/sac_voltage.json, see docs/training.md), its env under agv_env/Tracking-v0 and
+# its hyperparameters alone on agv_env/RandomRoad-v0. tests/cli/test_zoo_hyperparams.py checks them
+# against the config. python -m rl_zoo3.train --algo sac --env agv_env/Tracking-v0 \
+#     --gym-packages agv_env -conf train/hyperparams/sac.yml
 agv_env/RandomRoad-v0: &agv-defaults
   n_envs: 8
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
+  # observations normalized, rewards not (a replay buffer would mix differently scaled rewards)
   normalize: "{'norm_obs': True, 'norm_reward': False}"
   learning_rate: !!float 3e-4
   buffer_size: 300000
@@ -22,5 +25,24 @@ agv_env/RandomRoad-v0: &agv-defaults
 agv_env/Tracking-v0:
   <<: *agv-defaults
   env_kwargs:
-    scenario: ['random_road', 'constant_heading', 'figure_eight', 'double_lane_change']
-    randomize: true
+    scenario: [random_road, constant_heading, figure_eight, double_lane_change]
+    action_mode: voltage
+    # randomize_scale's ranges, as the absolute ranges of the thesis vehicle that agv train passes
+    randomize:
+      mass: [1415.7, 1730.3]
+      yaw_inertia: [2585.7, 3160.3]
+      cornering_stiffness_front: [32000.0, 80000.0]
+      cornering_stiffness_rear: [32000.0, 80000.0]
+    horizon: 20.0
+    scenario_weights: [0.5, 0.3, 0.1, 0.1]
+    max_slip_angle: 0.4
+    min_speed_ratio: 0.5
+    scenario_options:
+      random_road:
+        speed: [8.0, 32.0]
+        max_lateral_accel: 10.0
+        max_curvature: 0.12
+        max_curvature_rate: 0.03
+        segment_length: [5.0, 60.0]
+    initial_noise: {lateral: 1.0, heading: 0.4, speed: 2.0}
+    reward_shapes: {lateral: absolute}

@@ -1,0 +1,97 @@
+"""The rl-baselines3-zoo files (train/hyperparams/*.yml) say what the shipped recipes say: each
+``agv_env/Tracking-v0`` entry has its config's hyperparameters and exactly the env keyword
+arguments ``agv train`` builds from it, so a zoo run trains on the recipe's envs. The zoo runs
+themselves are in test_train.py and test_train_off_policy.py."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from train.learn import TrainArgs, args_from_namespace, run_env_kwargs
+
+ROOT = Path(__file__).resolve().parents[2]
+RECIPES = {"ppo": "voltage.json", "sac": "sac_voltage.json", "td3": "td3_voltage.json"}
+SMOOTHNESS = ("smooth_temporal", "smooth_spatial")  # no zoo key: a file that cannot carry them says so
+
+
+def _zoo(args: TrainArgs) -> dict[str, Any]:
+    """The zoo entry that builds the same SB3 model as ``agv train`` (train.learn.algorithm_kwargs)."""
+    lr: Any = ["linear", args.learning_rate] if args.lr_schedule == "linear" else args.learning_rate
+    entry: dict[str, Any] = {"n_envs": args.n_envs, "n_timesteps": args.total_timesteps, "policy": "MlpPolicy",
+                             "learning_rate": lr, "batch_size": args.batch_size, "gamma": args.gamma}
+    policy_kwargs: dict[str, Any] = {"net_arch": list(args.net_arch)}
+    if args.algo == "ppo":
+        policy_kwargs["log_std_init"] = args.log_std_init
+        entry.update(normalize=True, n_steps=args.n_steps, n_epochs=args.n_epochs, gae_lambda=args.gae_lambda,
+                     clip_range=args.clip_range, ent_coef=args.ent_coef)
+    else:
+        entry.update(normalize="{'norm_obs': True, 'norm_reward': False}", buffer_size=args.buffer_size,
+                     learning_starts=args.learning_starts, train_freq=args.train_freq,
+                     gradient_steps=args.gradient_steps, tau=args.tau)
+        entry.update({"ent_coef": "auto"} if args.algo == "sac" else {"noise_type": "normal",
+                                                                        "noise_std": args.action_noise})
+    entry["policy_kwargs"] = policy_kwargs
+    entry["env_kwargs"] = run_env_kwargs(args)
+    return entry
+
+
+def _plain(obj: Any) -> Any:
+    """JSON's view (tuples as lists), so YAML's and Python's values compare."""
+    return json.loads(json.dumps(obj))
+
+
+def _close(a: Any, b: Any, where: str) -> None:
+    if isinstance(a, dict) and isinstance(b, dict):
+        assert set(a) == set(b), f"{where}: keys {sorted(set(a) ^ set(b))} differ"
+        for k in a:
+            _close(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list) and isinstance(b, list):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _close(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) or isinstance(b, float):
+        assert np.isclose(float(a), float(b), rtol=1e-9, atol=0.0), f"{where}: {a!r} != {b!r}"
+    else:
+        assert a == b, f"{where}: {a!r} != {b!r}"
+
+
+@pytest.mark.parametrize("algo", sorted(RECIPES))
+def test_each_zoo_file_holds_its_shipped_recipe(algo: str) -> None:
+    args = args_from_namespace(argparse.Namespace(config=str(ROOT / "train" / "configs" / RECIPES[algo])))
+    assert args.algo == algo
+    text = (ROOT / "train" / "hyperparams" / f"{algo}.yml").read_text()
+    zoo = yaml.load(text, Loader=yaml.UnsafeLoader)  # as rl_zoo3 reads it (anchors and merge keys)
+    entry = dict(zoo["agv_env/Tracking-v0"])
+    entry["policy_kwargs"] = eval(entry["policy_kwargs"], {"dict": dict})  # as rl_zoo3 does
+    if isinstance(entry["learning_rate"], str):  # rl_zoo3's "lin_<start>": linear from start to 0
+        schedule, start = entry["learning_rate"].split("_")
+        entry["learning_rate"] = [{"lin": "linear"}.get(schedule, schedule), float(start)]
+    want = _plain(_zoo(args))
+    want["policy_kwargs"] = _plain(want["policy_kwargs"])
+    _close(_plain(entry), want, f"{algo}.yml agv_env/Tracking-v0")
+    for name in SMOOTHNESS:
+        if getattr(args, name):
+            assert name in text, f"{algo}.yml must say that the zoo cannot apply the recipe's {name}"
+    # the single-scenario ids: the recipe's hyperparameters on their own env
+    for env_id, other in zoo.items():
+        if env_id != "agv_env/Tracking-v0":
+            assert {k: v for k, v in other.items() if k != "env_kwargs"} == \
+                   {k: v for k, v in zoo["agv_env/Tracking-v0"].items() if k != "env_kwargs"}, env_id
+
+
+def test_the_check_sees_a_drifted_file() -> None:
+    args = args_from_namespace(argparse.Namespace(config=str(ROOT / "train" / "configs" / RECIPES["sac"])))
+    entry = _plain(_zoo(args))
+    drifted = {**entry, "env_kwargs": {**entry["env_kwargs"], "max_slip_angle": 0.5}}
+    with pytest.raises(AssertionError, match="max_slip_angle"):
+        _close(drifted, entry, "sac")
+    with pytest.raises(AssertionError, match="reward_shapes"):
+        _close({**entry, "env_kwargs": {k: v for k, v in entry["env_kwargs"].items() if k != "reward_shapes"}},
+               entry, "sac")
