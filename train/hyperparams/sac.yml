@@ -1,7 +1,9 @@
 # rl-baselines3-zoo hyperparameters of SAC for the agv_env ids: those of the shipped voltage recipe
 # (train/configs/sac_voltage.json, see docs/training.md), its env under agv_env/Tracking-v0 and
 # its hyperparameters alone on agv_env/RandomRoad-v0. tests/cli/test_zoo_hyperparams.py checks them
-# against the config. python -m rl_zoo3.train --algo sac --env agv_env/Tracking-v0 \
+# against the config. The recipe's smooth_temporal: 0.2 (a term on SAC's actor, train/smooth.py)
+# has no zoo key: a zoo run trains without it.
+# python -m rl_zoo3.train --algo sac --env agv_env/Tracking-v0 \
 #     --gym-packages agv_env -conf train/hyperparams/sac.yml
 agv_env/RandomRoad-v0: &agv-defaults
   n_envs: 8
@@ -46,3 +48,4 @@ agv_env/Tracking-v0:
         segment_length: [5.0, 60.0]
     initial_noise: {lateral: 1.0, heading: 0.4, speed: 2.0}
     reward_shapes: {lateral: absolute}
+    reward_scales: {lateral: 1.0}
