@@ -67,7 +67,7 @@ def test_each_zoo_file_holds_its_shipped_recipe(algo: str) -> None:
     args = args_from_namespace(argparse.Namespace(config=str(ROOT / "train" / "configs" / RECIPES[algo])))
     assert args.algo == algo
     text = (ROOT / "train" / "hyperparams" / f"{algo}.yml").read_text()
-    zoo = yaml.load(text, Loader=yaml.UnsafeLoader)  # as rl_zoo3 reads it (anchors and merge keys)
+    zoo = yaml.safe_load(text)  # anchors, merge keys and !!float, as rl_zoo3 reads them
     entry = dict(zoo["agv_env/Tracking-v0"])
     entry["policy_kwargs"] = eval(entry["policy_kwargs"], {"dict": dict})  # as rl_zoo3 does
     if isinstance(entry["learning_rate"], str):  # rl_zoo3's "lin_<start>": linear from start to 0
