@@ -459,9 +459,13 @@ def test_bench_train_smoke(tmp_path: Path) -> None:
     data = json.loads((tmp_path / "bench_train.json").read_text())
     assert data["agv_env"]["env_steps_per_s"] > 0 and data["pendulum"]["env_steps_per_s"] > 0
     assert set(data["off_policy"]) == {"sac", "td3"} and "| sac" in res.stdout
+    import argparse
+
+    from train.learn import args_from_namespace
+
     for algo in ("sac", "td3"):  # timed with the smoothness terms of its shipped config, if any
-        config = json.loads((ROOT / "train" / "configs" / f"{algo}_voltage.json").read_text())
-        terms = [config.get(f"smooth_{k}", d) for k, d in (("temporal", 0.0), ("spatial", 0.0), ("sigma", 0.05))]
+        a = args_from_namespace(argparse.Namespace(config=str(ROOT / "train" / "configs" / f"{algo}_voltage.json")))
+        terms = [a.smooth_temporal, a.smooth_spatial, a.smooth_sigma]
         assert data["off_policy"][algo]["smoothness"] == (terms if terms[0] or terms[1] else None)
 
 

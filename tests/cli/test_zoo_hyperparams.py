@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import yaml
 
-from train.learn import TrainArgs, args_from_namespace, run_env_kwargs
+from train.learn import OFF_POLICY, LinearSchedule, TrainArgs, algorithm_kwargs, args_from_namespace, run_env_kwargs
 
 ROOT = Path(__file__).resolve().parents[2]
 RECIPES = {"ppo": "voltage.json", "sac": "sac_voltage.json", "td3": "td3_voltage.json"}
@@ -22,24 +22,19 @@ SMOOTHNESS = ("smooth_temporal", "smooth_spatial")  # no zoo key: a file that ca
 
 
 def _zoo(args: TrainArgs) -> dict[str, Any]:
-    """The zoo entry that builds the same SB3 model as ``agv train`` (train.learn.algorithm_kwargs)."""
-    lr: Any = ["linear", args.learning_rate] if args.lr_schedule == "linear" else args.learning_rate
-    entry: dict[str, Any] = {"n_envs": args.n_envs, "n_timesteps": args.total_timesteps, "policy": "MlpPolicy",
-                             "learning_rate": lr, "batch_size": args.batch_size, "gamma": args.gamma}
-    policy_kwargs: dict[str, Any] = {"net_arch": list(args.net_arch)}
-    if args.algo == "ppo":
-        policy_kwargs["log_std_init"] = args.log_std_init
-        entry.update(normalize=True, n_steps=args.n_steps, n_epochs=args.n_epochs, gae_lambda=args.gae_lambda,
-                     clip_range=args.clip_range, ent_coef=args.ent_coef)
-    else:
-        entry.update(normalize="{'norm_obs': True, 'norm_reward': False}", buffer_size=args.buffer_size,
-                     learning_starts=args.learning_starts, train_freq=args.train_freq,
-                     gradient_steps=args.gradient_steps, tau=args.tau)
-        entry.update({"ent_coef": "auto"} if args.algo == "sac" else {"noise_type": "normal",
-                                                                        "noise_std": args.action_noise})
-    entry["policy_kwargs"] = policy_kwargs
-    entry["env_kwargs"] = run_env_kwargs(args)
-    return entry
+    """The zoo entry that builds the same SB3 model as ``agv train``: its constructor arguments
+    (:func:`train.learn.algorithm_kwargs`, so a new one shows up here), the normalization and
+    the env keyword arguments, with the two objects written as the zoo writes them."""
+    from gymnasium import spaces
+
+    kwargs = algorithm_kwargs(args, spaces.Box(-1.0, 1.0, (2,)))
+    lr = kwargs["learning_rate"]
+    kwargs["learning_rate"] = ["linear", lr.start] if isinstance(lr, LinearSchedule) else lr
+    if kwargs.pop("action_noise", None) is not None:  # TD3's NormalActionNoise of std action_noise
+        kwargs.update(noise_type="normal", noise_std=args.action_noise)
+    normalize = True if args.algo not in OFF_POLICY else "{'norm_obs': True, 'norm_reward': False}"
+    return {"n_envs": args.n_envs, "n_timesteps": args.total_timesteps, "policy": "MlpPolicy",
+            "normalize": normalize, **kwargs, "env_kwargs": run_env_kwargs(args)}
 
 
 def _plain(obj: Any) -> Any:
@@ -74,7 +69,6 @@ def test_each_zoo_file_holds_its_shipped_recipe(algo: str) -> None:
         schedule, start = entry["learning_rate"].split("_")
         entry["learning_rate"] = [{"lin": "linear"}.get(schedule, schedule), float(start)]
     want = _plain(_zoo(args))
-    want["policy_kwargs"] = _plain(want["policy_kwargs"])
     _close(_plain(entry), want, f"{algo}.yml agv_env/Tracking-v0")
     for name in SMOOTHNESS:
         if getattr(args, name):
