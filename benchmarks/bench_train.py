@@ -10,11 +10,11 @@ VecNormalize. Target: ours >= 1.2x Pendulum's env-steps/s (the env is never the 
     python benchmarks/bench_train.py
     python benchmarks/bench_train.py --rollouts 1 --n-envs 8 --n-steps 32 --batch-size 128 --epochs 1  # smoke
 
-SAC and TD3 run the settings of ``train/configs/{sac,td3}_voltage.json`` (8 sub-envs, MlpPolicy
-256x256, batch 256, 1 gradient step per vector step of 8 transitions, and the smoothness terms
-of train/smooth.py where the config sets them) for ``--off-policy-steps`` env steps after
-their ``learning_starts`` (1,000 here) on both envs, so the ratio says what the env costs beside
-the updates, which dominate.
+SAC and TD3 run the settings of ``train/configs/{sac,td3}_voltage.json``, read as ``agv train``
+reads them (sub-envs, network, batch, gradient steps and training frequency, action noise, and
+the smoothness terms of train/smooth.py where the config sets them; only ``learning_starts`` is
+1,000 and the buffer 100k here) for ``--off-policy-steps`` env steps after the warm-up on both
+envs, so the ratio says what the env costs beside the updates, which dominate.
 """
 
 from __future__ import annotations
@@ -91,50 +91,50 @@ def measure(make_env: Any, args: argparse.Namespace) -> dict[str, float]:
             "policy_and_buffer_s": marks["collect"] - timer.seconds}
 
 
-OFF_POLICY = {"n_envs": 8, "batch_size": 256, "gradient_steps": 1, "learning_starts": 1000, "net_arch": [256, 256]}
+WARM_UP = 1000  # learning_starts here: random steps before the first update, not timed
 
 
-def measure_off_policy(algo: str, make_env: Any, steps: int,
-                       smooth: tuple[float, float, float] | None = None) -> dict[str, float]:
-    """env-steps/s of SAC or TD3 (:data:`OFF_POLICY` settings) over ``steps`` env steps after the
-    warm-up of ``learning_starts`` random steps."""
-    import numpy as np
+def shipped_args(algo: str) -> Any:
+    """``algo``'s shipped voltage config (``train/configs/{algo}_voltage.json``) as agv train reads it."""
+    from train.learn import args_from_namespace  # defaults included
+
+    path = Path(__file__).resolve().parents[1] / "train" / "configs" / f"{algo}_voltage.json"
+    return args_from_namespace(argparse.Namespace(config=str(path)))
+
+
+def smoothness(algo: str) -> tuple[float, float, float] | None:
+    """The smoothness terms (temporal, spatial, sigma) of ``algo``'s shipped voltage config, or None."""
+    a = shipped_args(algo)
+    return (a.smooth_temporal, a.smooth_spatial, a.smooth_sigma) if a.smooth_temporal or a.smooth_spatial else None
+
+
+def measure_off_policy(algo: str, make_env: Any, steps: int) -> dict[str, Any]:
+    """env-steps/s of SAC or TD3 with the shipped config's constructor arguments over ``steps``
+    env steps after a warm-up of :data:`WARM_UP` random steps; ``make_env(n_envs)`` builds the env."""
     import stable_baselines3
     import torch
-    from stable_baselines3.common.noise import NormalActionNoise
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from train.learn import algorithm_kwargs
+
+    args = shipped_args(algo)
     torch.set_num_threads(os.cpu_count() or 1)
-    raw = make_env()
+    raw = make_env(args.n_envs)
     timer = _Timed(raw)
     env = VecNormalize(raw, norm_reward=False)
-    extra: dict[str, Any] = {}
-    if algo == "td3":
-        n = int(raw.action_space.shape[0])
-        extra["action_noise"] = NormalActionNoise(np.zeros(n), 0.1 * np.ones(n))
-    model = getattr(stable_baselines3, algo.upper())(
-        "MlpPolicy", env, batch_size=OFF_POLICY["batch_size"], gradient_steps=OFF_POLICY["gradient_steps"],
-        learning_starts=OFF_POLICY["learning_starts"], buffer_size=100_000, seed=0, device="cpu", verbose=0,
-        policy_kwargs={"net_arch": OFF_POLICY["net_arch"]}, **extra)
+    kwargs = {**algorithm_kwargs(args, raw.action_space), "learning_starts": WARM_UP, "buffer_size": 100_000}
+    model = getattr(stable_baselines3, algo.upper())("MlpPolicy", env, seed=0, device="cpu", verbose=0, **kwargs)
+    smooth = smoothness(algo)
     if smooth:
         from train.smooth import add_smoothness
 
         add_smoothness(model, *smooth)
-    model.learn(OFF_POLICY["learning_starts"] + OFF_POLICY["n_envs"] * 8)  # warm up past learning_starts
+    model.learn(WARM_UP + args.n_envs * 8)  # warm up past learning_starts
     timer.seconds = 0.0
     t0 = time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)
     wall = time.perf_counter() - t0
     return {"env_steps_per_s": steps / wall, "wall_s": wall, "env_s": timer.seconds}
-
-
-def smoothness(algo: str) -> tuple[float, float, float] | None:
-    """The smoothness terms (temporal, spatial, sigma) of ``algo``'s shipped voltage config, or None."""
-    from train.learn import args_from_namespace  # the config read as agv train reads it, defaults included
-
-    path = Path(__file__).resolve().parents[1] / "train" / "configs" / f"{algo}_voltage.json"
-    a = args_from_namespace(argparse.Namespace(config=str(path)))
-    return (a.smooth_temporal, a.smooth_spatial, a.smooth_sigma) if a.smooth_temporal or a.smooth_spatial else None
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -156,17 +156,19 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ours = measure(lambda: TrackingVecEnv(args.n_envs, full_info=False, scenario="random_road", randomize=True), args)
     pend = measure(lambda: make_vec_env(lambda: gym.make("Pendulum-v1"), n_envs=args.n_envs, seed=0), args)
     ratio = ours["env_steps_per_s"] / pend["env_steps_per_s"]
-    result = {"args": vars(args), "agv_env": ours, "pendulum": pend, "ratio": ratio, "met": ratio >= 1.2,
-              "cpus": os.cpu_count(), "off_policy": {}}
+    result: dict[str, Any] = {"args": vars(args), "agv_env": ours, "pendulum": pend, "ratio": ratio,
+                              "met": ratio >= 1.2, "cpus": os.cpu_count(), "off_policy": {}}
     if args.off_policy_steps > 0:
-        n = OFF_POLICY["n_envs"]
         for algo in ("sac", "td3"):
-            smooth = smoothness(algo)
-            a = measure_off_policy(algo, lambda: TrackingVecEnv(n, full_info=False, scenario="random_road",
-                                                                randomize=True), args.off_policy_steps, smooth)
-            b = measure_off_policy(algo, lambda: make_vec_env(lambda: gym.make("Pendulum-v1"), n_envs=n, seed=0),
-                                   args.off_policy_steps, smooth)
-            result["off_policy"][algo] = {"agv_env": a, "pendulum": b, "smoothness": smooth,
+            a = measure_off_policy(algo, lambda n: TrackingVecEnv(n, full_info=False, scenario="random_road",
+                                                                  randomize=True), args.off_policy_steps)
+            b = measure_off_policy(algo, lambda n: make_vec_env(lambda: gym.make("Pendulum-v1"), n_envs=n, seed=0),
+                                   args.off_policy_steps)
+            c = shipped_args(algo)
+            result["off_policy"][algo] = {"agv_env": a, "pendulum": b, "smoothness": smoothness(algo),
+                                          "settings": {"n_envs": c.n_envs, "net_arch": list(c.net_arch),
+                                                       "batch_size": c.batch_size, "train_freq": c.train_freq,
+                                                       "gradient_steps": c.gradient_steps},
                                           "ratio": a["env_steps_per_s"] / b["env_steps_per_s"]}
     print(render_table(result))
     path = Path(args.out) / "bench_train.json"
@@ -190,14 +192,17 @@ def render_table(result: dict[str, Any]) -> str:
     lines += ["", f"ratio {ratio:.2f}x (target >= 1.2x: {'yes' if ratio >= 1.2 else 'NO'})"]
     off = result.get("off_policy") or {}
     if off:
-        lines += ["", f"SAC and TD3: {OFF_POLICY['n_envs']} sub-envs, MlpPolicy 256x256, batch 256, "
-                  f"{OFF_POLICY['gradient_steps']} gradient steps per vector step, {a['off_policy_steps']} env steps "
-                  "timed after the warm-up", "",
+        lines += ["", f"SAC and TD3: the shipped voltage configs' settings, {a['off_policy_steps']} env steps timed "
+                  "after the warm-up", "",
                   "| algorithm | agv_env env-steps/s | Pendulum-v1 env-steps/s | ratio | agv_env env step [s] |",
                   "|---|---|---|---|---|"]
         for algo, r in off.items():
             terms = r.get("smoothness")
-            name = f"{algo} (smoothness {terms[0]:g} / {terms[1]:g})" if terms else algo
+            c = r.get("settings")
+            name = algo if not c else (f"{algo} ({c['n_envs']} sub-envs, {'x'.join(map(str, c['net_arch']))}, batch "
+                                       f"{c['batch_size']}, {c['gradient_steps']} gradient step per "
+                                       f"{c['train_freq']} vector step{'s' * (c['train_freq'] > 1)}")
+            name += f", smoothness {terms[0]:g} / {terms[1]:g})" if terms else (")" if c else "")
             lines.append(f"| {name} | {r['agv_env']['env_steps_per_s']:,.0f} | {r['pendulum']['env_steps_per_s']:,.0f} "
                          f"| {r['ratio']:.2f}x | {r['agv_env']['env_s']:.2f} |")
     return "\n".join(lines)

@@ -467,6 +467,9 @@ def test_bench_train_smoke(tmp_path: Path) -> None:
         a = args_from_namespace(argparse.Namespace(config=str(ROOT / "train" / "configs" / f"{algo}_voltage.json")))
         terms = [a.smooth_temporal, a.smooth_spatial, a.smooth_sigma]
         assert data["off_policy"][algo]["smoothness"] == (terms if terms[0] or terms[1] else None)
+        assert data["off_policy"][algo]["settings"] == {  # timed with the config's own update schedule
+            "n_envs": a.n_envs, "net_arch": list(a.net_arch), "batch_size": a.batch_size,
+            "train_freq": a.train_freq, "gradient_steps": a.gradient_steps}
 
 
 @pytest.mark.slow
