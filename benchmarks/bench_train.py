@@ -197,12 +197,12 @@ def render_table(result: dict[str, Any]) -> str:
                   "| algorithm | agv_env env-steps/s | Pendulum-v1 env-steps/s | ratio | agv_env env step [s] |",
                   "|---|---|---|---|---|"]
         for algo, r in off.items():
-            terms = r.get("smoothness")
-            c = r.get("settings")
-            name = algo if not c else (f"{algo} ({c['n_envs']} sub-envs, {'x'.join(map(str, c['net_arch']))}, batch "
-                                       f"{c['batch_size']}, {c['gradient_steps']} gradient step per "
-                                       f"{c['train_freq']} vector step{'s' * (c['train_freq'] > 1)}")
-            name += f", smoothness {terms[0]:g} / {terms[1]:g})" if terms else (")" if c else "")
+            terms, c = r.get("smoothness"), r.get("settings")  # settings: absent from results before f6771cc
+            notes = [] if not c else [f"{c['n_envs']} sub-envs, {'x'.join(map(str, c['net_arch']))}, batch "
+                                      f"{c['batch_size']}, {c['gradient_steps']} gradient step per {c['train_freq']} "
+                                      f"vector step{'s' * (c['train_freq'] > 1)}"]
+            notes += [f"smoothness {terms[0]:g} / {terms[1]:g}"] if terms else []
+            name = f"{algo} ({', '.join(notes)})" if notes else algo
             lines.append(f"| {name} | {r['agv_env']['env_steps_per_s']:,.0f} | {r['pendulum']['env_steps_per_s']:,.0f} "
                          f"| {r['ratio']:.2f}x | {r['agv_env']['env_s']:.2f} |")
     return "\n".join(lines)
