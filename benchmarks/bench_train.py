@@ -102,29 +102,35 @@ def shipped_args(algo: str) -> Any:
     return args_from_namespace(argparse.Namespace(config=str(path)))
 
 
-def smoothness(algo: str) -> tuple[float, float, float] | None:
-    """The smoothness terms (temporal, spatial, sigma) of ``algo``'s shipped voltage config, or None."""
-    a = shipped_args(algo)
-    return (a.smooth_temporal, a.smooth_spatial, a.smooth_sigma) if a.smooth_temporal or a.smooth_spatial else None
+def smoothness(args: Any) -> tuple[float, float, float] | None:
+    """The smoothness terms (temporal, spatial, sigma) of a run's fields, or None without them."""
+    terms = (args.smooth_temporal, args.smooth_spatial, args.smooth_sigma)
+    return terms if terms[0] or terms[1] else None
 
 
-def measure_off_policy(algo: str, make_env: Any, steps: int) -> dict[str, Any]:
-    """env-steps/s of SAC or TD3 with the shipped config's constructor arguments over ``steps``
-    env steps after a warm-up of :data:`WARM_UP` random steps; ``make_env(n_envs)`` builds the env."""
+def settings(args: Any) -> dict[str, Any]:
+    """What sets an off-policy run's update cost: recorded with its figures."""
+    return {"n_envs": args.n_envs, "net_arch": list(args.net_arch), "batch_size": args.batch_size,
+            "train_freq": args.train_freq, "gradient_steps": args.gradient_steps}
+
+
+def measure_off_policy(args: Any, make_env: Any, steps: int) -> dict[str, Any]:
+    """env-steps/s of a run's algorithm (SAC or TD3) with its constructor arguments (``args``: a
+    config as agv train reads it) over ``steps`` env steps after a warm-up of :data:`WARM_UP`
+    random steps; ``make_env(n_envs)`` builds the env."""
     import stable_baselines3
     import torch
     from stable_baselines3.common.vec_env import VecNormalize
 
     from train.learn import algorithm_kwargs
 
-    args = shipped_args(algo)
     torch.set_num_threads(os.cpu_count() or 1)
     raw = make_env(args.n_envs)
     timer = _Timed(raw)
     env = VecNormalize(raw, norm_reward=False)
     kwargs = {**algorithm_kwargs(args, raw.action_space), "learning_starts": WARM_UP, "buffer_size": 100_000}
-    model = getattr(stable_baselines3, algo.upper())("MlpPolicy", env, seed=0, device="cpu", verbose=0, **kwargs)
-    smooth = smoothness(algo)
+    model = getattr(stable_baselines3, args.algo.upper())("MlpPolicy", env, seed=0, device="cpu", verbose=0, **kwargs)
+    smooth = smoothness(args)
     if smooth:
         from train.smooth import add_smoothness
 
@@ -160,15 +166,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                               "met": ratio >= 1.2, "cpus": os.cpu_count(), "off_policy": {}}
     if args.off_policy_steps > 0:
         for algo in ("sac", "td3"):
-            a = measure_off_policy(algo, lambda n: TrackingVecEnv(n, full_info=False, scenario="random_road",
-                                                                  randomize=True), args.off_policy_steps)
-            b = measure_off_policy(algo, lambda n: make_vec_env(lambda: gym.make("Pendulum-v1"), n_envs=n, seed=0),
+            run = shipped_args(algo)
+            a = measure_off_policy(run, lambda n: TrackingVecEnv(n, full_info=False, scenario="random_road",
+                                                                 randomize=True), args.off_policy_steps)
+            b = measure_off_policy(run, lambda n: make_vec_env(lambda: gym.make("Pendulum-v1"), n_envs=n, seed=0),
                                    args.off_policy_steps)
-            c = shipped_args(algo)
-            result["off_policy"][algo] = {"agv_env": a, "pendulum": b, "smoothness": smoothness(algo),
-                                          "settings": {"n_envs": c.n_envs, "net_arch": list(c.net_arch),
-                                                       "batch_size": c.batch_size, "train_freq": c.train_freq,
-                                                       "gradient_steps": c.gradient_steps},
+            result["off_policy"][algo] = {"agv_env": a, "pendulum": b, "smoothness": smoothness(run),
+                                          "settings": settings(run),
                                           "ratio": a["env_steps_per_s"] / b["env_steps_per_s"]}
     print(render_table(result))
     path = Path(args.out) / "bench_train.json"
