@@ -138,6 +138,7 @@ from agv_env.layout import (
     S_X,
     S_Y,
     SHAPE_ABSOLUTE,
+    SHAPE_SQRT,
     SLIP_MIN_SPEED,
     T_CORRIDOR,
     T_LOSS_OF_CONTROL,
@@ -731,10 +732,13 @@ def advance_block(S, P, cfg, action, skip, lo, m, src, dst, mx, my):  # type: ig
 
 @_inline
 def _tracking_term(cfg, k, error):  # type: ignore[no-untyped-def]
-    """Tracking term k's penalty in [0, 1]: its |error| over its scale, capped at 1, squared or
-    (shape SHAPE_ABSOLUTE) as it is."""
+    """Tracking term k's penalty in [0, 1]: its |error| over its scale, capped at 1, squared,
+    (shape SHAPE_ABSOLUTE) as it is or (SHAPE_SQRT) its square root."""
     q = VM.fmin(abs(error) / cfg[C_SCALE0 + k], 1.0)
-    return q if cfg[C_SHAPE0 + k] == SHAPE_ABSOLUTE else q * q
+    shape = cfg[C_SHAPE0 + k]
+    if shape == SHAPE_ABSOLUTE:
+        return q
+    return math.sqrt(q) if shape == SHAPE_SQRT else q * q
 
 
 @_jit

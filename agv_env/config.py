@@ -85,7 +85,7 @@ def default_config() -> dict[str, Any]:
             "speed": L.REWARD_SPEED_SCALE,  # [m/s]
         },
         "reward_shapes": {"lateral": "squared", "heading": "squared", "speed": "squared"},  # or "absolute":
-        #                 the term is its capped error ratio itself, not squared
+        #                 the term is its capped error ratio itself, not squared, or "sqrt": its root
         "scenario_options": {},  # options of the scenario (also plain keywords); for a list {name: {options}}
     }
 
@@ -117,7 +117,7 @@ class EnvConfig(Mapping[str, Any]):
     preview_times: tuple[float, ...]  #: [s]
     reward_weights: dict[str, float]
     reward_scales: dict[str, float]  #: [m, rad, m/s]
-    reward_shapes: dict[str, str]  #: "squared" or "absolute" per tracking term
+    reward_shapes: dict[str, str]  #: "squared", "absolute" or "sqrt" per tracking term
     scenario_options: dict[str, Any]  #: as given
     # derived
     scenarios: tuple[str, ...] = ()  #: the scenario names (one, or the list)

@@ -135,10 +135,12 @@ REWARD_LATERAL_SCALE = 2.0  # [m]
 REWARD_HEADING_SCALE = math.pi  # [rad]: the largest wrapped heading error
 REWARD_SPEED_SCALE = 5.0  # [m/s]: the speed term saturates beyond this error
 SCALED_TERMS: tuple[str, ...] = ("lateral", "heading", "speed")
-# ``reward_shapes``: a tracking term's error ratio squared (the default) or as it is, whose slope
-# does not vanish at zero error
-REWARD_SHAPES: tuple[str, ...] = ("squared", "absolute")
+# ``reward_shapes``: a tracking term's error ratio squared (the default), as it is, whose slope
+# does not vanish at zero error, or its square root, whose slope grows without bound near zero
+# (precision near the path pays most)
+REWARD_SHAPES: tuple[str, ...] = ("squared", "absolute", "sqrt")
 SHAPE_ABSOLUTE = REWARD_SHAPES.index("absolute")  # the kernel's code of a shape is its index here
+SHAPE_SQRT = REWARD_SHAPES.index("sqrt")
 assert SCALED_TERMS == REWARD_TERMS[:len(SCALED_TERMS)]  # the kernel indexes a term's scale by its W_*
 # output row out[i, :]: the info fields, then the reward terms, the reward, and why the vehicle
 # terminated at the step (its index in TERMINATIONS, 0 while it goes on), which the kernel decides

@@ -148,7 +148,8 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
     ``reward_scales`` sets the three tracking terms' scales (``lateral`` 2 m, ``heading`` pi rad,
     ``speed`` 5 m/s by default): a smaller scale asks for more precision and saturates sooner;
     ``reward_shapes`` makes a tracking term ``"absolute"`` (its capped error ratio, not squared:
-    a slope that does not vanish on the path).
+    a slope that does not vanish on the path) or ``"sqrt"`` (the ratio's square root: a slope that
+    grows without bound near the path).
     Why: the return of the lateral term is the episode's lateral mean square error, the
     quantity the benchmark ranks; the rate term is its steering total variation; and as the
     alive bonus exceeds the sum of the penalties, every step kept inside the corridor earns more

@@ -122,7 +122,7 @@ def test_wrong_action_shape_raises() -> None:
     ({"reward_scales": {"effort": 1.0}}, "valid terms: lateral, heading, speed"),
     ({"reward_scales": {"lateral": 0.0}}, "'lateral'. must be a finite number > 0"),
     ({"reward_scales": 1.0}, "reward_scales must be a dict"),
-    ({"reward_shapes": {"lateral": "cubic"}}, "valid choices: squared, absolute"),
+    ({"reward_shapes": {"lateral": "cubic"}}, "valid choices: squared, absolute, sqrt"),
     ({"reward_shapes": {"rate": "absolute"}}, "valid terms: lateral, heading, speed"),
     ({"render_mode": "ascii"}, "valid choices: None, human, rgb_array"),
 ])

@@ -22,7 +22,7 @@ def _expected(info: dict, obs: np.ndarray, a: np.ndarray, prev: np.ndarray, scal
     a = np.clip(a.astype(np.float64), -1.0, 1.0)
     errors = {"lateral": info["lateral_error"], "heading": float(obs[i["heading_error"]]),
               "speed": float(obs[i["speed_error"]])}
-    power = {name: 1 if shapes.get(name) == "absolute" else 2 for name in errors}
+    power = {name: {"absolute": 1.0, "sqrt": 0.5}.get(shapes.get(name, "squared"), 2.0) for name in errors}
     q = {name: min(abs(e) / scales[name], 1.0) ** power[name] for name, e in errors.items()}
     return {"lateral": -WEIGHTS["lateral"] * q["lateral"], "heading": -WEIGHTS["heading"] * q["heading"],
             "speed": -WEIGHTS["speed"] * q["speed"], "effort": -WEIGHTS["effort"] * 0.5 * float(a @ a),
@@ -33,6 +33,7 @@ def _expected(info: dict, obs: np.ndarray, a: np.ndarray, prev: np.ndarray, scal
     ("voltage", None, None), ("setpoint", None, None), ("ideal", None, None),
     ("voltage", {"lateral": 0.5, "heading": 0.3, "speed": 1.5}, None),
     ("setpoint", {"heading": 0.3}, {"lateral": "absolute", "heading": "absolute", "speed": "absolute"}),
+    ("voltage", {"lateral": 1.0}, {"lateral": "sqrt", "heading": "absolute", "speed": "sqrt"}),
 ])
 def test_reward_terms_equal_their_formulas_from_small_to_saturated_errors(mode: str, scales: dict | None,
                                                                           shapes: dict | None) -> None:
