@@ -38,7 +38,7 @@ REPLAY_BUFFER_FILE = "replay_buffer.pkl"  # SAC's and TD3's, in each checkpoint
 
 def env_rngs(venv: Any) -> list[np.random.Generator]:
     """The generators of the sub-envs of a run's (normalized) VecEnv."""
-    inner = venv.venv
+    inner = venv.unwrapped  # below VecNormalize and any wrapper (train.lowpass)
     if hasattr(inner, "rngs"):
         return list(inner.rngs)
     return [e.unwrapped.np_random for e in inner.envs]
@@ -68,7 +68,7 @@ def restore_rng_state(state: dict[str, Any], venv: Any, envs: bool = True) -> No
         rngs = [np.random.default_rng() for _ in state["envs"]]
         for g, s in zip(rngs, state["envs"]):
             g.bit_generator.state = s
-        inner = venv.venv
+        inner = venv.unwrapped
         if hasattr(inner, "rngs"):
             inner.rngs = rngs
         else:

@@ -87,6 +87,11 @@ class TrainArgs:
         {},
         "more env keyword arguments (JSON on the command line), e.g. scenario_weights, scenario_options, "
         "initial_noise, reward_weights, params")
+    obs_lowpass: dict[str, Any] = arg(
+        {},
+        "{observation field: time constant [s]} (JSON): each named field low-pass filtered (first order, restarted "
+        "at each episode start) appended to the observation, a slow memory of offsets, e.g. "
+        '{"lateral_error": 2.0}; the trained policy\'s predict applies the same filter (train/lowpass.py)')
     total_timesteps: int = arg(1_000_000, "env steps to train for, all sub-envs together")
     n_envs: int = arg(64, "sub-envs of the batched SB3 VecEnv")
     seed: int = arg(0, "seed of everything: Python, numpy, torch and the envs")
@@ -223,6 +228,10 @@ def validate(args: TrainArgs) -> None:
     if taken:
         raise ValueError(f"env_options may not set {taken}: they have their own fields ({', '.join(OWN_ENV_KEYS)})")
     validate_randomize_scale(args)
+    if args.obs_lowpass:
+        from train.lowpass import validate_lowpass
+
+        validate_lowpass(args.obs_lowpass)
     if args.init_from:
         init_source(args)
     kwargs = run_env_kwargs(args)
@@ -315,20 +324,27 @@ def run_env_kwargs(args: TrainArgs) -> dict[str, Any]:
 
 def run_vec_env(args: TrainArgs, n: int) -> Any:
     """The SB3 VecEnv of a run: the batched adapter over the core, or for a highway-env id SB3's
-    DummyVecEnv of its single envs."""
+    DummyVecEnv of its single envs; with ``obs_lowpass``, under :class:`train.lowpass.LowPassVecEnv`."""
     kwargs = run_env_kwargs(args)
     env = resolve_env(kwargs.pop("scenario"))
+    venv: Any
     if not env.highway:
         from agv_env.sb3 import TrackingVecEnv
 
-        return TrackingVecEnv(n, full_info=False, **env.kwargs, **kwargs)
-    import gymnasium as gym
-    from stable_baselines3.common.vec_env import DummyVecEnv
+        venv = TrackingVecEnv(n, full_info=False, **env.kwargs, **kwargs)
+    else:
+        import gymnasium as gym
+        from stable_baselines3.common.vec_env import DummyVecEnv
 
-    def one() -> Any:
-        return gym.make(env.env_id, **kwargs)
+        def one() -> Any:
+            return gym.make(env.env_id, **kwargs)
 
-    return DummyVecEnv([one] * n)
+        venv = DummyVecEnv([one] * n)
+    if args.obs_lowpass:
+        from train.lowpass import LowPassVecEnv
+
+        venv = LowPassVecEnv(venv, args.obs_lowpass)
+    return venv
 
 
 def run_name(args: TrainArgs) -> str:

@@ -34,24 +34,32 @@ class TrainedPolicy:
     :param model: the SB3 model
     :param normalization: the run's VecNormalize (its statistics; None: no normalization)
     :param action_mode: the action mode it was trained for
+    :param lowpass: the run's low-pass filtered fields (``obs_lowpass``: a
+        :class:`train.lowpass.LowPass`), which :meth:`predict` appends to the raw observation as
+        training did; it keeps one filter state per batch row, restarted where ``episode_start``
+        is true (every row on the first call and when the batch size changes)
     """
 
-    def __init__(self, model: Any, normalization: Any, action_mode: str) -> None:
+    def __init__(self, model: Any, normalization: Any, action_mode: str, lowpass: Any = None) -> None:
         self.model = model
         self.normalization = normalization
         self.action_mode = action_mode
+        self.lowpass = lowpass
 
-    def normalize(self, observation: np.ndarray) -> np.ndarray:
-        """VecNormalize's own transform of raw observations.
+    def normalize(self, observation: np.ndarray, episode_start: np.ndarray | None = None) -> np.ndarray:
+        """VecNormalize's own transform of raw observations, after the low-pass filter (if the
+        run has one) is advanced by them.
 
         A policy trained on the core envs' 19 fields reads the first 19 of a longer observation
         (the highway ids' add ``gap`` and ``closing_speed`` after the same 19)."""
         obs = np.asarray(observation, dtype=np.float32)
-        dim = int(self.model.observation_space.shape[0])
+        dim = int(self.model.observation_space.shape[0]) - (self.lowpass.size if self.lowpass is not None else 0)
         if obs.shape[-1] > dim:
             obs = obs[..., :dim]
         elif obs.shape[-1] < dim:
             raise ValueError(f"this policy reads {dim} observation fields, got {obs.shape[-1]}")
+        if self.lowpass is not None:
+            obs = self.lowpass(obs.reshape(-1, dim), episode_start).reshape(*obs.shape[:-1], -1)
         return obs if self.normalization is None else self.normalization.normalize_obs(obs)
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
@@ -61,7 +69,7 @@ class TrainedPolicy:
         obs = np.asarray(observation)
         if not np.all(np.isfinite(obs)):
             raise ValueError("observation contains non-finite values")
-        return self.model.predict(self.normalize(obs), state=state, episode_start=episode_start,
+        return self.model.predict(self.normalize(obs, episode_start), state=state, episode_start=episode_start,
                                   deterministic=deterministic)
 
 
@@ -154,9 +162,15 @@ def load_policy(path: str | Path, normalized: bool = True, model_file: str = "mo
     if normalized:
         with open(stats_path, "rb") as fh:
             stats = pickle.load(fh)  # VecNormalize pickles itself without its venv
-    mode = default_mode
-    mode = run_args(folder).get("action_mode", mode)
-    return TrainedPolicy(model, stats, mode)
+    recorded = run_args(folder)
+    lowpass = None
+    if recorded.get("obs_lowpass"):
+        from agv_env import default_config
+        from train.lowpass import LowPass
+
+        rate = recorded.get("env_options", {}).get("control_frequency", default_config()["control_frequency"])
+        lowpass = LowPass(recorded["obs_lowpass"], float(rate))
+    return TrainedPolicy(model, stats, recorded.get("action_mode", default_mode), lowpass)
 
 
 def _no_rate(_: float) -> float:

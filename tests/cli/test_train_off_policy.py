@@ -1,7 +1,8 @@
 """`agv train --algo sac|td3`: the same guarantees as PPO's (tests/cli/test_train.py): a short
 run retrains to the same weights, and a SIGKILLed run resumes with its replay buffer and ends bit
 for bit where the uninterrupted one does. SAC's runs here have the smoothness terms of train/smooth.py
-on, TD3's not, so a resume that forgot to put them back would differ."""
+on, TD3's the low-pass filtered observation fields of train/lowpass.py (whose state a checkpoint
+carries mid-episode), so a resume that forgot either would differ."""
 
 from __future__ import annotations
 
@@ -23,12 +24,13 @@ ALGOS = ("sac", "td3")
 CONFIG = {"total_timesteps": 3200, "n_envs": 4, "batch_size": 64, "horizon": 2.0, "learning_starts": 200,
           "buffer_size": 5000, "net_arch": [32, 32], "checkpoint_every": 400, "eval_every": 1600, "eval_episodes": 2,
           "progress_bar": False}
-SMOOTH = {"sac": {"smooth_temporal": 0.1, "smooth_spatial": 0.1}, "td3": {}}
+EXTRA = {"sac": {"smooth_temporal": 0.1, "smooth_spatial": 0.1},
+         "td3": {"obs_lowpass": {"lateral_error": 0.3, "speed_error": 1.0}}}
 
 
 def _config(tmp: Path, algo: str) -> Path:
     cfg = tmp / f"{algo}.json"
-    cfg.write_text(json.dumps({**CONFIG, **SMOOTH[algo], "algo": algo, "out": str(tmp / "runs")}))
+    cfg.write_text(json.dumps({**CONFIG, **EXTRA[algo], "algo": algo, "out": str(tmp / "runs")}))
     return cfg
 
 
@@ -100,9 +102,10 @@ def test_export_drops_the_optimizer_moments_and_keeps_the_policy(tmp_path: Path,
     assert (shipped / "model.zip").stat().st_size < 0.8 * (run / "model.zip").stat().st_size
     a = algorithm_class(algo).load(run / "model.zip", device="cpu")
     b = algorithm_class(algo).load(shipped / "model.zip", device="cpu")
-    obs = np.random.default_rng(0).normal(size=(64, 19)).astype(np.float32)
+    obs = np.random.default_rng(0).normal(size=(64, a.observation_space.shape[0])).astype(np.float32)
     np.testing.assert_array_equal(a.predict(obs, deterministic=True)[0], b.predict(obs, deterministic=True)[0])
-    np.testing.assert_array_equal(load_policy(run).predict(obs)[0], load_policy(shipped).predict(obs)[0])
+    raw = obs[:, :19]  # a run with obs_lowpass appends its filtered fields itself
+    np.testing.assert_array_equal(load_policy(run).predict(raw)[0], load_policy(shipped).predict(raw)[0])
 
 
 @pytest.mark.slow
@@ -154,6 +157,8 @@ def test_off_policy_fields_are_checked() -> None:
     assert main(["train", "--algo", "sac", "--smooth-spatial", "nan"]) == 2
     assert main(["train", "--algo", "td3", "--smooth-sigma", "0"]) == 2
     assert main(["train", "--algo", "ppo", "--smooth-temporal", "0.1"]) == 2
+    assert main(["train", "--algo", "sac", "--obs-lowpass", '{"lateral_eror": 1.0}']) == 2
+    assert main(["train", "--algo", "sac", "--obs-lowpass", '{"lateral_error": 0}']) == 2
 
 
 @pytest.mark.slow

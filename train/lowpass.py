@@ -1,0 +1,143 @@
+"""Low-pass filtered observation fields: a slow memory for a policy without one.
+
+A feed-forward policy acts on the current observation alone, so a steady offset (the lateral
+error that a vehicle softer than the nominal one settles at on a curve) looks to it like any
+small error, and removing it takes a gain high enough to chatter. A scripted tracker removes it
+with integral action. ``obs_lowpass`` (an ``agv train`` field, ``{observation field: time
+constant [s]}``) gives the policy the same information: each named field, low-pass filtered,
+appended after the env's observation,
+
+    m_0 = x_0,    m_k = a m_(k-1) + (1 - a) x_k,    a = exp(-dt / tau),
+
+with ``dt`` the control period and the filter restarted at every episode's first observation (so
+``m`` starts at the field's value, not at 0). The filtered fields are in the unit and bounds of
+the field.
+
+One :class:`LowPass` does the filtering for training (:class:`LowPassVecEnv`, an SB3
+``VecEnvWrapper`` under ``VecNormalize``) and for inference (``train.TrainedPolicy.predict``
+applies the run's filter on raw observations), so a trained policy sees in the benchmark what it
+saw in training.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
+
+from agv_env import OBS_FIELDS, OBS_INDEX
+
+__all__ = ["LowPass", "LowPassVecEnv", "validate_lowpass"]
+
+
+def validate_lowpass(spec: Any) -> dict[str, float]:
+    """``spec`` as ``{observation field: time constant [s]}``, checked: a field of
+    ``agv_env.OBS_FIELDS`` at most once, a finite time constant > 0.
+
+    :raises ValueError: naming the bad key or value and the valid choices
+    """
+    if not isinstance(spec, Mapping):
+        raise ValueError(f"obs_lowpass must be a JSON object {{observation field: time constant [s]}}, got {spec!r}")
+    out: dict[str, float] = {}
+    for name, tau in spec.items():
+        if name not in OBS_INDEX:
+            raise ValueError(f"obs_lowpass: unknown observation field {name!r}; valid choices: {', '.join(OBS_FIELDS)}")
+        if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not (math.isfinite(tau) and tau > 0.0):
+            raise ValueError(f"obs_lowpass[{name!r}] must be a finite time constant > 0 [s], got {tau!r}")
+        out[name] = float(tau)
+    return out
+
+
+class LowPass:
+    """The filters of ``spec`` over a batch of observations, each row its own episode.
+
+    :param spec: ``{observation field: time constant [s]}`` (:func:`validate_lowpass`)
+    :param control_frequency: the env's policy rate [Hz]
+    """
+
+    def __init__(self, spec: Mapping[str, float], control_frequency: float) -> None:
+        spec = validate_lowpass(spec)
+        if not (math.isfinite(control_frequency) and control_frequency > 0.0):
+            raise ValueError(f"control_frequency must be a finite rate > 0 [Hz], got {control_frequency!r}")
+        self.fields = tuple(spec)
+        self.index = np.array([OBS_INDEX[f] for f in self.fields], dtype=np.intp)
+        self.decay = np.array([math.exp(-1.0 / (control_frequency * spec[f])) for f in self.fields])
+        self.memory: np.ndarray | None = None  # (n, len(fields)) float64; None: no episode begun
+
+    @property
+    def size(self) -> int:
+        """Number of fields appended."""
+        return len(self.fields)
+
+    def __call__(self, observation: np.ndarray, start: np.ndarray | None) -> np.ndarray:
+        """Advance the filters by one step of ``observation`` ``(n, d)`` and return it with the
+        filtered fields appended, ``(n, d + size)`` float32. Rows where ``start`` is true begin an
+        episode; every row does on the first call and when the batch size changes (``start``
+        None: no row does otherwise)."""
+        obs = np.asarray(observation, dtype=np.float32)
+        x = obs[:, self.index].astype(np.float64)
+        n = obs.shape[0]
+        restart = np.zeros(n, dtype=bool) if start is None else np.asarray(start, dtype=bool).reshape(n)
+        if self.memory is None or self.memory.shape[0] != n:
+            restart = np.ones(n, dtype=bool)
+            self.memory = x.copy()
+        self.memory = np.where(restart[:, None], x, self.decay * self.memory + (1.0 - self.decay) * x)
+        return np.concatenate([obs, self.memory.astype(np.float32)], axis=1)
+
+    def peek(self, observation: np.ndarray, row: int) -> np.ndarray:
+        """One observation ``(d,)`` of batch row ``row`` with that row's filters advanced by it
+        appended, the state left as it was: an episode's last observation, which SB3 reports
+        beside the next episode's first."""
+        if self.memory is None:
+            raise ValueError("peek needs a begun episode: call the filter on a first observation")
+        x = np.asarray(observation, dtype=np.float32)
+        m = self.decay * self.memory[row] + (1.0 - self.decay) * x[self.index].astype(np.float64)
+        return np.concatenate([x, m.astype(np.float32)])
+
+
+def _control_frequency(venv: Any) -> float:
+    config = getattr(venv, "config", None)
+    if config is None:  # SB3's DummyVecEnv of single envs (the highway ids)
+        config = venv.env_method("get_wrapper_attr", "config", indices=[0])[0]
+    return float(config["control_frequency"])
+
+
+class LowPassVecEnv(VecEnvWrapper):  # type: ignore[misc]
+    """An SB3 ``VecEnvWrapper`` that appends the low-pass filtered fields of ``spec`` to every
+    observation (``terminal_observation`` too), restarting a sub-env's filters at its reset.
+
+    :param venv: the SB3 VecEnv (``agv_env.sb3.TrackingVecEnv`` or a DummyVecEnv of the ids)
+    :param spec: ``{observation field: time constant [s]}``
+    """
+
+    def __init__(self, venv: Any, spec: Mapping[str, float]) -> None:
+        self.lowpass = LowPass(spec, _control_frequency(venv))
+        space = venv.observation_space
+        low = np.concatenate([space.low, space.low[self.lowpass.index]])
+        high = np.concatenate([space.high, space.high[self.lowpass.index]])
+        super().__init__(venv, observation_space=spaces.Box(low, high, dtype=np.float32))
+
+    def __getstate__(self) -> dict[str, Any]:  # a checkpoint pickles the training env, wrapper and all
+        state = self.__dict__.copy()
+        del state["class_attributes"]  # VecEnvWrapper's dict of class members: not picklable
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.class_attributes = dict(inspect.getmembers(self.__class__))
+
+    def reset(self) -> VecEnvObs:
+        return self.lowpass(np.asarray(self.venv.reset()), np.ones(self.num_envs, dtype=bool))
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for i in np.flatnonzero(dones):  # SB3's autoreset: obs[i] begins the next episode
+            if "terminal_observation" in infos[i]:
+                infos[i]["terminal_observation"] = self.lowpass.peek(infos[i]["terminal_observation"], int(i))
+        return self.lowpass(np.asarray(obs), dones), rewards, dones, infos
