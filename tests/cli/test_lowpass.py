@@ -114,3 +114,18 @@ def test_trained_policy_sees_in_a_rollout_what_training_saw(tmp_path: Path) -> N
         np.testing.assert_allclose(act, want, rtol=1e-5, atol=1e-6)
         step = norm.step(act)
         obs, start = np.asarray(step[0]), step[2]
+
+
+def test_wrapper_reads_the_control_rate_of_the_env_it_wraps() -> None:
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agv_env.sb3 import TrackingVecEnv
+    from train.lowpass import LowPassVecEnv
+
+    core = LowPassVecEnv(TrackingVecEnv(1, scenario="circle", control_frequency=50), {"lateral_error": 1.0})
+    road = LowPassVecEnv(DummyVecEnv([lambda: gym.make("agv_env/Highway-v0", control_frequency=20)]),
+                         {"lateral_error": 1.0})
+    np.testing.assert_allclose(core.lowpass.decay, [math.exp(-1 / 50)])
+    np.testing.assert_allclose(road.lowpass.decay, [math.exp(-1 / 20)])
+    assert road.reset().shape == (1, 22)  # the highway id's 21 fields and the filtered one
