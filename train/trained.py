@@ -57,7 +57,9 @@ class TrainedPolicy:
         if obs.shape[-1] > dim:
             obs = obs[..., :dim]
         elif obs.shape[-1] < dim:
-            raise ValueError(f"this policy reads {dim} observation fields, got {obs.shape[-1]}")
+            hint = "" if self.lowpass is not None else (" (a run trained with obs_lowpass needs its args.json beside "
+                                                        "model.zip, which says the filter)")
+            raise ValueError(f"this policy reads {dim} observation fields, got {obs.shape[-1]}{hint}")
         if self.lowpass is not None:
             obs = self.lowpass(obs.reshape(-1, dim), episode_start).reshape(*obs.shape[:-1], -1)
         return obs if self.normalization is None else self.normalization.normalize_obs(obs)

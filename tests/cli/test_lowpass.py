@@ -5,6 +5,7 @@ sees the same ones in any rollout."""
 from __future__ import annotations
 
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -98,8 +99,15 @@ def test_trained_policy_sees_in_a_rollout_what_training_saw(tmp_path: Path) -> N
                      batch_size=32, net_arch=[16, 16], horizon=1.0, checkpoint_every=400, eval_every=400,
                      eval_episodes=2, obs_lowpass=SPEC, progress_bar=False, out=str(tmp_path / "runs"))
     validate(args)
-    policy = load_policy(train(args))
+    run = train(args)
+    policy = load_policy(run)
     assert policy.model.observation_space.shape == (21,) and policy.lowpass.fields == tuple(SPEC)
+    bare = tmp_path / "bare"  # the model and statistics without the args.json that names the filter
+    bare.mkdir()
+    for name in ("model.zip", "vecnormalize.pkl"):
+        shutil.copy(run / name, bare / name)
+    with pytest.raises(ValueError, match=r"reads 21 observation fields, got 19 \(a run trained with obs_lowpass"):
+        load_policy(bare).predict(np.zeros((1, 19), np.float32))
 
     base = TrackingVecEnv(2, full_info=False, scenario="circle", horizon=0.2, params="thesis_perturbed")
     wrapped = LowPassVecEnv(base, SPEC)
