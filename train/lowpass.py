@@ -83,12 +83,17 @@ class LowPass:
         obs = np.asarray(observation, dtype=np.float32)
         x = obs[:, self.index].astype(np.float64)
         n = obs.shape[0]
-        restart = np.zeros(n, dtype=bool) if start is None else np.asarray(start, dtype=bool).reshape(n)
         if self.memory is None or self.memory.shape[0] != n:
-            restart = np.ones(n, dtype=bool)
-            self.memory = x.copy()
-        self.memory = np.where(restart[:, None], x, self.decay * self.memory + (1.0 - self.decay) * x)
+            self.memory = x
+        elif start is None:
+            self.memory = self._advance(self.memory, x)
+        else:
+            restart = np.asarray(start, dtype=bool).reshape(n, 1)
+            self.memory = np.where(restart, x, self._advance(self.memory, x))
         return np.concatenate([obs, self.memory.astype(np.float32)], axis=1)
+
+    def _advance(self, memory: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return self.decay * memory + (1.0 - self.decay) * x
 
     def peek(self, observation: np.ndarray, row: int) -> np.ndarray:
         """One observation ``(d,)`` of batch row ``row`` with that row's filters advanced by it
@@ -97,7 +102,7 @@ class LowPass:
         if self.memory is None:
             raise ValueError("peek needs a begun episode: call the filter on a first observation")
         x = np.asarray(observation, dtype=np.float32)
-        m = self.decay * self.memory[row] + (1.0 - self.decay) * x[self.index].astype(np.float64)
+        m = self._advance(self.memory[row], x[self.index].astype(np.float64))
         return np.concatenate([x, m.astype(np.float32)])
 
 
