@@ -143,3 +143,17 @@ def test_expm_agrees_with_scipy() -> None:
     ref = scipy.linalg.expm(m)
     scale = np.abs(ref).max(axis=(1, 2), keepdims=True)
     assert (np.abs(expm(m) - ref) / scale).max() < 1e-12
+
+
+def test_figure_eight_curvature_peaks_as_documented() -> None:
+    # the lemniscate's own curvature, written out here, against the tabulated reference: its
+    # corners reach 0.12 1/m, 12 m/s^2 at the 10 m/s default (docs/environments.md)
+    a = 40.0
+    u = np.linspace(0.0, 2 * np.pi, 200_001)
+    dx, dy, ddx, ddy = a * np.cos(u), a * np.cos(2 * u), -a * np.sin(u), -2 * a * np.sin(2 * u)
+    kappa = (dx * ddy - dy * ddx) / np.hypot(dx, dy) ** 3
+    ref = build_reference("figure_eight", 30.0)
+    table = ref.table[:, L.R_KAPPA]
+    assert np.abs(table).max() == pytest.approx(np.abs(kappa).max(), rel=2e-3)
+    assert np.abs(kappa).max() == pytest.approx(0.12, abs=0.001)
+    assert (np.abs(table) * ref.table[:, L.R_V] ** 2).max() == pytest.approx(12.0, abs=0.1)
