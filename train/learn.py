@@ -92,6 +92,10 @@ class TrainArgs:
         "{observation field: time constant [s]} (JSON): each named field low-pass filtered (first order, restarted "
         "at each episode start) appended to the observation, a slow memory of offsets, e.g. "
         '{"lateral_error": 2.0}; the trained policy\'s predict applies the same filter (train/lowpass.py)')
+    mirror: float = arg(
+        0.0,
+        "the probability that a training episode is reflected left for right (observation and steering negated "
+        "where a reflection negates them; train/mirror.py), drawn per episode; 0.5 makes the data symmetric")
     total_timesteps: int = arg(1_000_000, "env steps to train for, all sub-envs together")
     n_envs: int = arg(64, "sub-envs of the batched SB3 VecEnv")
     seed: int = arg(0, "seed of everything: Python, numpy, torch and the envs")
@@ -232,6 +236,10 @@ def validate(args: TrainArgs) -> None:
         from train.lowpass import validate_lowpass
 
         validate_lowpass(args.obs_lowpass)
+    if args.mirror:
+        from train.mirror import validate_mirror
+
+        validate_mirror(args.mirror)
     if args.init_from:
         init_source(args)
     kwargs = run_env_kwargs(args)
@@ -239,12 +247,16 @@ def validate(args: TrainArgs) -> None:
     if env.highway:
         import gymnasium as gym
 
+        if args.mirror:
+            raise ValueError(f"mirror reflects the core ids' observation (agv_env/Tracking-v0 and its named ids); "
+                             f"{env.env_id}'s is highway-env's, which it cannot reflect: leave mirror at 0")
         gym.make(env.env_id, **kwargs).close()
     else:
         make_config({**env.kwargs, **kwargs})
 
 
 OWN_ENV_KEYS = ("scenario", "action_mode", "randomize", "horizon")
+MIRROR_SEED_TAG = 0x6D6972  # the mirror draws' generator: [tag, seed], apart from the envs' own streams
 
 
 def init_source(args: TrainArgs) -> Path:
@@ -322,9 +334,11 @@ def run_env_kwargs(args: TrainArgs) -> dict[str, Any]:
             "randomize": run_randomize(args), "horizon": args.horizon, **args.env_options}
 
 
-def run_vec_env(args: TrainArgs, n: int) -> Any:
+def run_vec_env(args: TrainArgs, n: int, training: bool = False) -> Any:
     """The SB3 VecEnv of a run: the batched adapter over the core, or for a highway-env id SB3's
-    DummyVecEnv of its single envs; with ``obs_lowpass``, under :class:`train.lowpass.LowPassVecEnv`."""
+    DummyVecEnv of its single envs; the training env (``training``) with ``mirror`` under
+    :class:`train.mirror.MirrorVecEnv`; with ``obs_lowpass``, under :class:`train.lowpass.LowPassVecEnv`
+    (which then filters what the policy sees, reflected or not)."""
     kwargs = run_env_kwargs(args)
     env = resolve_env(kwargs.pop("scenario"))
     venv: Any
@@ -340,6 +354,10 @@ def run_vec_env(args: TrainArgs, n: int) -> Any:
             return gym.make(env.env_id, **kwargs)
 
         venv = DummyVecEnv([one] * n)
+    if training and args.mirror:
+        from train.mirror import MirrorVecEnv
+
+        venv = MirrorVecEnv(venv, args.mirror, seed=[MIRROR_SEED_TAG, args.seed])
     if args.obs_lowpass:
         from train.lowpass import LowPassVecEnv
 
@@ -444,7 +462,7 @@ def train(args: TrainArgs, resume: str | Path | None = None, command: str | None
     # --- seeding: everything random below draws from these ---------------------------------
     set_random_seed(args.seed)  # Python, numpy, torch
     saved = load_env_state(ckpt) if ckpt is not None else None  # a resumed run's env, mid-episode
-    venv = saved[0] if saved else run_vec_env(args, args.n_envs)
+    venv = saved[0] if saved else run_vec_env(args, args.n_envs, training=True)
     if saved is None:
         venv.seed(args.seed)
     eval_raw = run_vec_env(args, args.eval_episodes)
