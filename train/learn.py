@@ -96,6 +96,11 @@ class TrainArgs:
         0.0,
         "the probability that a training episode is reflected left for right (observation and steering negated "
         "where a reflection negates them; train/mirror.py), drawn per episode; 0.5 makes the data symmetric")
+    symmetrize: bool = arg(
+        False,
+        "the trained policy acts symmetrized left for right, (pi(o) + M pi(M o)) / 2 with the reflections of "
+        "mirror (train/mirror.py), in its predict (agv bench, rollout, play); the updates and the evaluations "
+        "during training are of the policy as trained")
     total_timesteps: int = arg(1_000_000, "env steps to train for, all sub-envs together")
     n_envs: int = arg(64, "sub-envs of the batched SB3 VecEnv")
     seed: int = arg(0, "seed of everything: Python, numpy, torch and the envs")
@@ -247,9 +252,10 @@ def validate(args: TrainArgs) -> None:
     if env.highway:
         import gymnasium as gym
 
-        if args.mirror:
-            raise ValueError(f"mirror reflects the core ids' observation (agv_env/Tracking-v0 and its named ids); "
-                             f"{env.env_id}'s is highway-env's, which it cannot reflect: leave mirror at 0")
+        if args.mirror or args.symmetrize:
+            raise ValueError(f"mirror and symmetrize reflect the core ids' observation (agv_env/Tracking-v0 and its "
+                             f"named ids); {env.env_id}'s is highway-env's, which they cannot reflect: leave mirror "
+                             f"at 0 and symmetrize off")
         gym.make(env.env_id, **kwargs).close()
     else:
         make_config({**env.kwargs, **kwargs})

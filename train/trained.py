@@ -38,13 +38,29 @@ class TrainedPolicy:
         :class:`train.lowpass.LowPass`), which :meth:`predict` appends to the raw observation as
         training did; it keeps one filter state per batch row, restarted where ``episode_start``
         is true (every row on the first call and when the batch size changes)
+    :param symmetrize: act with the policy made left-right symmetric, (pi(o) + M_a pi(M_o o)) / 2
+        with the reflections of :mod:`train.mirror` (the filtered fields reflected with their
+        field): on a symmetric observation (a straight, on the path) it steers exactly 0, so the
+        steady side offset a learned policy may hold is gone; a core id's policy only
     """
 
-    def __init__(self, model: Any, normalization: Any, action_mode: str, lowpass: Any = None) -> None:
+    def __init__(self, model: Any, normalization: Any, action_mode: str, lowpass: Any = None,
+                 symmetrize: bool = False) -> None:
         self.model = model
         self.normalization = normalization
         self.action_mode = action_mode
         self.lowpass = lowpass
+        self.symmetrize = bool(symmetrize)
+        self.reflection: np.ndarray | None = None  # the observation's signs, filtered fields too
+        if self.symmetrize:
+            from train.mirror import OBS_MIRROR
+
+            signs = OBS_MIRROR if lowpass is None else np.concatenate([OBS_MIRROR, OBS_MIRROR[lowpass.index]])
+            dim = int(model.observation_space.shape[0])
+            if dim != len(signs):
+                raise ValueError(f"symmetrize reflects a core id's {len(OBS_MIRROR)} observation fields (and their "
+                                 f"filtered copies: {len(signs)} in all); this policy reads {dim}")
+            self.reflection = signs
 
     def normalize(self, observation: np.ndarray, episode_start: np.ndarray | None = None) -> np.ndarray:
         """VecNormalize's own transform of raw observations, after the low-pass filter (if the
@@ -52,6 +68,9 @@ class TrainedPolicy:
 
         A policy trained on the core envs' 19 fields reads the first 19 of a longer observation
         (the highway ids' add ``gap`` and ``closing_speed`` after the same 19)."""
+        return self._scale(self._filtered(observation, episode_start))
+
+    def _filtered(self, observation: np.ndarray, episode_start: np.ndarray | None) -> np.ndarray:
         obs = np.asarray(observation, dtype=np.float32)
         dim = int(self.model.observation_space.shape[0]) - (self.lowpass.size if self.lowpass is not None else 0)
         if obs.shape[-1] > dim:
@@ -62,17 +81,32 @@ class TrainedPolicy:
             raise ValueError(f"this policy reads {dim} observation fields, got {obs.shape[-1]}{hint}")
         if self.lowpass is not None:
             obs = self.lowpass(obs.reshape(-1, dim), episode_start).reshape(*obs.shape[:-1], -1)
+        return obs
+
+    def _scale(self, obs: np.ndarray) -> np.ndarray:
         return obs if self.normalization is None else self.normalization.normalize_obs(obs)
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         """Actions for single ``(19,)`` or batched ``(n, 19)`` raw observations (longer ones: see
-        :meth:`normalize`)."""
+        :meth:`normalize`); with ``symmetrize``, the mean of the policy's action and the reflected
+        action on the reflected observation, both drawn as ``deterministic`` says."""
         obs = np.asarray(observation)
         if not np.all(np.isfinite(obs)):
             raise ValueError("observation contains non-finite values")
-        return self.model.predict(self.normalize(obs, episode_start), state=state, episode_start=episode_start,
-                                  deterministic=deterministic)
+        if self.reflection is None:
+            return self.model.predict(self.normalize(obs, episode_start), state=state, episode_start=episode_start,
+                                      deterministic=deterministic)
+        from train.mirror import ACTION_MIRROR
+
+        # one filter state: the filter is linear, so the reflected observation's filtered fields are the reflected ones
+        seen = self._filtered(obs, episode_start)
+        batch = seen.reshape(-1, seen.shape[-1])
+        act, _ = self.model.predict(self._scale(np.concatenate([batch, batch * self.reflection])),
+                                    deterministic=deterministic)
+        n = len(batch)
+        out = ((act[:n] + act[n:] * ACTION_MIRROR) / 2).astype(act.dtype)
+        return (out[0] if obs.ndim == 1 else out), state
 
 
 #: torch's intra-op threads while ``agv bench`` runs its policies (:func:`inference_threads`)
@@ -132,7 +166,7 @@ def saved_algorithm(model_path: Path) -> str:
 
 
 def load_policy(path: str | Path, normalized: bool = True, model_file: str = "model.zip",
-                default_mode: str = "voltage") -> TrainedPolicy:
+                default_mode: str = "voltage", symmetrize: bool | None = None) -> TrainedPolicy:
     """A :class:`TrainedPolicy` from a run folder (its final ``model.zip`` and
     ``vecnormalize.pkl``) or from a folder holding those two files; the algorithm (PPO, SAC, TD3,
     ...) is the one the model was saved by. Loads on CPU, no network. Loading a model zip
@@ -143,6 +177,8 @@ def load_policy(path: str | Path, normalized: bool = True, model_file: str = "mo
         observations and ignores any statistics
     :param model_file: the model's file name in the folder
     :param default_mode: the action mode when the folder has no ``args.json`` that says it
+    :param symmetrize: act symmetrized left for right (:class:`TrainedPolicy`); None: as the
+        run's ``args.json`` says (``symmetrize``, off if it does not say)
     :raises ValueError: no model, or ``normalized`` and no ``vecnormalize.pkl``
     """
     import stable_baselines3
@@ -172,7 +208,8 @@ def load_policy(path: str | Path, normalized: bool = True, model_file: str = "mo
 
         rate = recorded.get("env_options", {}).get("control_frequency", default_config()["control_frequency"])
         lowpass = LowPass(recorded["obs_lowpass"], float(rate))
-    return TrainedPolicy(model, stats, recorded.get("action_mode", default_mode), lowpass)
+    symmetric = bool(recorded.get("symmetrize", False)) if symmetrize is None else symmetrize
+    return TrainedPolicy(model, stats, recorded.get("action_mode", default_mode), lowpass, symmetric)
 
 
 def _no_rate(_: float) -> float:
@@ -242,22 +279,35 @@ def training_scenarios(policy_folder: str | Path) -> tuple[str, ...]:
     return tuple(run_args(policy_folder).get("scenario", ()))
 
 
-def export_policy(run_dir: str | Path, dest: str | Path) -> Path:
+def export_policy(run_dir: str | Path, dest: str | Path, symmetrize: bool | None = None) -> Path:
     """Copy a finished run's :data:`SHIPPED_FILES` into ``dest`` (each atomically), e.g.
     ``train/policies/ppo/voltage/s3`` to ship it as training seed 3 of its recipe.
 
     ``model.zip`` is copied without its optimizers' moments (:func:`strip_optimizer_state`):
     they are half of a SAC or TD3 model's size and no use for acting; the weights are unchanged,
-    and a run resumes from its own checkpoints, not from an exported policy."""
+    and a run resumes from its own checkpoints, not from an exported policy.
+
+    :param symmetrize: set the copy's ``args.json`` ``symmetrize`` (the policy then acts
+        symmetrized, :class:`TrainedPolicy`; the training it records is unchanged, as the field
+        changes nothing in training); None copies it as it is
+    :raises ValueError: not a finished run, or ``symmetrize`` for a policy it cannot reflect
+    """
     src, out = Path(run_dir), Path(dest)
     missing = [f for f in SHIPPED_FILES if not (src / f).is_file()]
     if missing:
         raise ValueError(f"{str(src)!r} is not a finished run: missing {', '.join(missing)}")
+    args = run_args(src)
+    if symmetrize is not None:
+        if symmetrize:
+            load_policy(src, symmetrize=True)  # refuses a policy it cannot reflect, before anything is written
+        args["symmetrize"] = bool(symmetrize)
     out.mkdir(parents=True, exist_ok=True)
     for name in SHIPPED_FILES:
         with atomic_path(out / name) as tmp:
             if name == "model.zip":
                 strip_optimizer_state(src / name, tmp)
+            elif name == "args.json" and symmetrize is not None:
+                tmp.write_text(json.dumps(args, indent=1))
             else:
                 shutil.copyfile(src / name, tmp)
     return out

@@ -132,7 +132,8 @@ def test_wrapper_refuses_an_env_it_cannot_reflect() -> None:
 
 @pytest.mark.parametrize("extra, match", [
     (["--mirror", "2"], r"mirror must be a probability in \[0, 1\]"),
-    (["--scenario", "agv_env/Highway-v0", "--mirror", "0.5"], "cannot reflect: leave mirror at 0"),
+    (["--scenario", "agv_env/Highway-v0", "--mirror", "0.5"], "cannot reflect: leave mirror"),
+    (["--scenario", "agv_env/Highway-v0", "--symmetrize"], "and symmetrize off"),
 ])
 def test_agv_train_refuses_a_bad_mirror_before_making_a_run(tmp_path: Path, extra: list[str], match: str) -> None:
     out = tmp_path / "runs"
@@ -141,3 +142,105 @@ def test_agv_train_refuses_a_bad_mirror_before_making_a_run(tmp_path: Path, extr
     assert proc.returncode == 2, proc.stderr
     assert re.search(match, proc.stderr), proc.stderr
     assert not out.exists() or not any(out.iterdir())
+
+
+def _untrained(tmp: Path, lowpass: dict[str, float] | None) -> Path:
+    """A SAC model with random weights and observation statistics from random steps, saved as a
+    run folder (model.zip, vecnormalize.pkl, args.json): an asymmetric policy, as any network is."""
+    import json
+
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agv_env.sb3 import TrackingVecEnv
+    from train.lowpass import LowPassVecEnv
+
+    venv = TrackingVecEnv(4, full_info=False, scenario="circle", horizon=1.0)
+    norm = VecNormalize(LowPassVecEnv(venv, lowpass) if lowpass else venv, norm_reward=False)
+    norm.seed(0)
+    norm.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        norm.step(rng.uniform(-1, 1, (4, 2)).astype(np.float32))
+    model = SAC("MlpPolicy", norm, seed=0, policy_kwargs={"net_arch": [32, 32]})
+    run = tmp / "run"
+    run.mkdir()
+    model.save(run / "model.zip")
+    norm.save(str(run / "vecnormalize.pkl"))
+    (run / "args.json").write_text(json.dumps({"algo": "sac", "action_mode": "voltage", "symmetrize": True,
+                                               **({"obs_lowpass": lowpass} if lowpass else {})}))
+    return run
+
+
+def _observations(n: int, seed: int) -> np.ndarray:
+    from agv_env.sb3 import TrackingVecEnv
+
+    venv = TrackingVecEnv(n, full_info=False, scenario="random_road", horizon=5.0)
+    venv.seed(seed)
+    obs = venv.reset()
+    for _ in range(20):
+        obs = venv.step(np.random.default_rng(seed).uniform(-1, 1, (n, 2)).astype(np.float32))[0]
+    return np.asarray(obs)
+
+
+@pytest.mark.parametrize("lowpass", [None, {"lateral_error": 0.5, "speed_error": 1.0}])
+def test_a_symmetrized_policy_steers_reflected_on_a_reflected_observation(tmp_path: Path,
+                                                                          lowpass: dict[str, float] | None) -> None:
+    from train.mirror import ACTION_MIRROR, OBS_MIRROR
+    from train.trained import load_policy
+
+    run = _untrained(tmp_path, lowpass)
+    obs = _observations(8, 1)
+    sym, ref = load_policy(run), load_policy(run)  # args.json says symmetrize
+    assert sym.symmetrize and not load_policy(run, symmetrize=False).symmetrize
+    a, _ = sym.predict(obs)
+    b, _ = ref.predict(obs * OBS_MIRROR)
+    np.testing.assert_allclose(b, a * ACTION_MIRROR, rtol=1e-6, atol=1e-7)
+    # by definition: the mean of the plain policy and its reflection, each with its own filter
+    plain, plain_m = load_policy(run, symmetrize=False), load_policy(run, symmetrize=False)
+    start = np.ones(8, bool)
+    for k in range(3):  # a filtered run keeps state across calls: a few steps, a restart in row 0
+        o = obs + 0.01 * k
+        got, _ = sym.predict(o, episode_start=start)
+        want = (plain.predict(o, episode_start=start)[0]
+                + plain_m.predict(o * OBS_MIRROR, episode_start=start)[0] * ACTION_MIRROR) / 2
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+        start = np.arange(8) == 0
+    flat = obs.copy()
+    flat[:, OBS_MIRROR < 0] = 0.0  # a symmetric observation: on a straight path, errors zero
+    fresh = load_policy(run)
+    assert np.all(fresh.predict(flat)[0][:, 0] == 0.0)
+    assert np.abs(load_policy(run, symmetrize=False).predict(flat)[0][:, 0]).max() > 1e-3  # the net alone does not
+    single, _ = fresh.predict(obs[0])
+    assert single.shape == (2,)
+
+
+def test_symmetrize_refuses_a_policy_it_cannot_reflect(tmp_path: Path) -> None:
+    from stable_baselines3 import SAC
+
+    from train.trained import TrainedPolicy
+
+    model = SAC("MlpPolicy", gym.make("agv_env/Highway-v0"), policy_kwargs={"net_arch": [8]})
+    with pytest.raises(ValueError, match="symmetrize reflects a core id's 19 observation fields"):
+        TrainedPolicy(model, None, "voltage", symmetrize=True)
+
+
+def test_agv_export_symmetrize_sets_the_copy_and_nothing_else(tmp_path: Path) -> None:
+    import json
+
+    from train.trained import load_policy
+
+    run = _untrained(tmp_path, None)
+    args = json.loads((run / "args.json").read_text())
+    args.pop("symmetrize")
+    (run / "args.json").write_text(json.dumps(args))
+    (run / "training.json").write_text("{}")
+    (run / "curve.png").write_bytes(b"png")
+    for flag, want in (("--symmetrize", True), ("--no-symmetrize", False)):
+        out = tmp_path / flag
+        proc = subprocess.run([sys.executable, "-m", "train.cli", "export", str(run), str(out), flag], cwd=ROOT,
+                              capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        assert json.loads((out / "args.json").read_text()) == {**args, "symmetrize": want}
+        assert load_policy(out).symmetrize is want and not load_policy(run).symmetrize
+        assert (out / "training.json").read_text() == "{}"
