@@ -19,7 +19,7 @@ from train.learn import OFF_POLICY, LinearSchedule, TrainArgs, algorithm_kwargs,
 ROOT = Path(__file__).resolve().parents[2]
 RECIPES = {"ppo": "voltage.json", "sac": "sac_voltage.json", "td3": "td3_voltage.json"}
 # no zoo key: a file that cannot carry them says so
-SMOOTHNESS = ("smooth_temporal", "smooth_spatial", "obs_lowpass", "mirror")
+SMOOTHNESS = ("smooth_temporal", "smooth_spatial", "obs_lowpass", "mirror", "symmetrize")
 
 
 def _zoo(args: TrainArgs) -> dict[str, Any]:
