@@ -29,11 +29,30 @@ import numpy as np
 
 from agv_env.files import atomic_path, write_json_atomic
 
-__all__ = ["KEEP_CHECKPOINTS", "REPLAY_BUFFER_FILE", "Snapshot", "latest_checkpoint", "load_env_state",
-           "restore_rng_state", "restore_snapshot", "rng_state", "save_checkpoint", "save_model", "take_snapshot"]
+__all__ = ["KEEP_CHECKPOINTS", "REPLAY_BUFFER_FILE", "PicklableWrapper", "Snapshot", "latest_checkpoint",
+           "load_env_state", "restore_rng_state", "restore_snapshot", "rng_state", "save_checkpoint", "save_model",
+           "take_snapshot"]
+
 
 KEEP_CHECKPOINTS = 2  # the newest ones; older checkpoints are deleted
 REPLAY_BUFFER_FILE = "replay_buffer.pkl"  # SAC's and TD3's, in each checkpoint
+
+
+class PicklableWrapper:
+    """Mixed into an SB3 ``VecEnvWrapper`` of the training env that a checkpoint pickles with its
+    state (train/lowpass.py, train/mirror.py): drops the wrapper's dict of class members, which
+    does not pickle, and rebuilds it on loading."""
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        del state["class_attributes"]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        import inspect
+
+        self.__dict__.update(state)
+        self.class_attributes = dict(inspect.getmembers(self.__class__))
 
 
 def env_rngs(venv: Any) -> list[np.random.Generator]:

@@ -21,7 +21,6 @@ saw in training.
 
 from __future__ import annotations
 
-import inspect
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -32,6 +31,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 from agv_env import OBS_FIELDS, OBS_INDEX
+from train.checkpoints import PicklableWrapper
 
 __all__ = ["LowPass", "LowPassVecEnv", "validate_lowpass"]
 
@@ -113,7 +113,7 @@ def _control_frequency(venv: Any) -> float:
     return float(config["control_frequency"])
 
 
-class LowPassVecEnv(VecEnvWrapper):  # type: ignore[misc]
+class LowPassVecEnv(PicklableWrapper, VecEnvWrapper):  # type: ignore[misc]
     """An SB3 ``VecEnvWrapper`` that appends the low-pass filtered fields of ``spec`` to every
     observation (``terminal_observation`` too), restarting a sub-env's filters at its reset.
 
@@ -127,15 +127,6 @@ class LowPassVecEnv(VecEnvWrapper):  # type: ignore[misc]
         low = np.concatenate([space.low, space.low[self.lowpass.index]])
         high = np.concatenate([space.high, space.high[self.lowpass.index]])
         super().__init__(venv, observation_space=spaces.Box(low, high, dtype=np.float32))
-
-    def __getstate__(self) -> dict[str, Any]:  # a checkpoint pickles the training env, wrapper and all
-        state = self.__dict__.copy()
-        del state["class_attributes"]  # VecEnvWrapper's dict of class members: not picklable
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        self.class_attributes = dict(inspect.getmembers(self.__class__))
 
     def reset(self) -> VecEnvObs:
         return self.lowpass(np.asarray(self.venv.reset()), np.ones(self.num_envs, dtype=bool))

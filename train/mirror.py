@@ -20,7 +20,6 @@ the env (unreflected). Evaluation and inference are not mirrored.
 
 from __future__ import annotations
 
-import inspect
 import math
 from typing import Any
 
@@ -29,6 +28,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 from agv_env import OBS_FIELDS
+from train.checkpoints import PicklableWrapper
 
 __all__ = ["ACTION_MIRROR", "EVEN_FIELDS", "OBS_MIRROR", "MirrorVecEnv", "validate_mirror"]
 
@@ -52,7 +52,7 @@ def validate_mirror(probability: Any) -> float:
     return float(probability)
 
 
-class MirrorVecEnv(VecEnvWrapper):  # type: ignore[misc]
+class MirrorVecEnv(PicklableWrapper, VecEnvWrapper):  # type: ignore[misc]
     """An SB3 ``VecEnvWrapper`` that reflects each episode left for right with ``probability``:
     the observations (``terminal_observation`` too) times :data:`OBS_MIRROR`, the actions times
     :data:`ACTION_MIRROR` before they reach the env.
@@ -73,15 +73,6 @@ class MirrorVecEnv(VecEnvWrapper):  # type: ignore[misc]
         super().__init__(venv)
         self.rng = np.random.default_rng(seed)
         self.flipped = np.zeros(self.num_envs, dtype=bool)  # per sub-env: is its episode reflected
-
-    def __getstate__(self) -> dict[str, Any]:  # a checkpoint pickles the training env, wrapper and all
-        state = self.__dict__.copy()
-        del state["class_attributes"]  # VecEnvWrapper's dict of class members: not picklable
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        self.class_attributes = dict(inspect.getmembers(self.__class__))
 
     def _draw(self, rows: np.ndarray) -> None:
         self.flipped[rows] = self.rng.random(len(rows)) < self.probability
