@@ -6,9 +6,10 @@ quantity negated: the observation times :data:`OBS_MIRROR` (heading, lateral and
 the curvature preview change sign; speeds and the longitudinal fields do not) and the action
 times :data:`ACTION_MIRROR` (steering negated, drive kept), in each action mode. The training
 scenarios are not symmetric (the heading step always turns left, the lane change always leaves to
-the left, the figure eight always starts the same lobe), and a policy trained on them can learn a
-side: the low-pass filter probe's seed 0 holds 0.02-0.07 m left of the path on the sine, the
-heading step, the lane change and the figure eight alike.
+the left, the figure eight always starts the same lobe). Symmetric data does not by itself stop a
+policy holding a side offset (an offset costs the same in a reflected episode as in the original;
+docs/training.md has the probe): a policy that cannot hold one is ``symmetrize``'s
+(train/trained.py).
 
 ``mirror`` (an ``agv train`` field, a probability) reflects each training episode with that
 probability, drawn at the episode's start from the wrapper's own generator (seeded from the
@@ -73,12 +74,17 @@ class MirrorVecEnv(PicklableWrapper, VecEnvWrapper):  # type: ignore[misc]
         super().__init__(venv)
         self.rng = np.random.default_rng(seed)
         self.flipped = np.zeros(self.num_envs, dtype=bool)  # per sub-env: is its episode reflected
+        # per sub-env signs of its observation and action, set at each episode start (_draw)
+        self.obs_sign = np.ones((self.num_envs, OBS_MIRROR.size), dtype=np.float32)
+        self.action_sign = np.ones((self.num_envs, ACTION_MIRROR.size), dtype=np.float32)
 
     def _draw(self, rows: np.ndarray) -> None:
         self.flipped[rows] = self.rng.random(len(rows)) < self.probability
+        self.obs_sign[rows] = np.where(self.flipped[rows, None], OBS_MIRROR, 1.0)
+        self.action_sign[rows] = np.where(self.flipped[rows, None], ACTION_MIRROR, 1.0)
 
     def _reflect(self, obs: np.ndarray) -> np.ndarray:
-        return np.where(self.flipped[:, None], obs * OBS_MIRROR, obs).astype(np.float32)
+        return (obs * self.obs_sign).astype(np.float32)
 
     def reset(self) -> VecEnvObs:
         self._draw(np.arange(self.num_envs))
@@ -86,14 +92,14 @@ class MirrorVecEnv(PicklableWrapper, VecEnvWrapper):  # type: ignore[misc]
 
     def step_async(self, actions: np.ndarray) -> None:
         actions = np.asarray(actions)
-        self.venv.step_async(np.where(self.flipped[:, None], actions * ACTION_MIRROR, actions).astype(actions.dtype))
+        self.venv.step_async((actions * self.action_sign).astype(actions.dtype))
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
         ended = np.flatnonzero(dones)
         for i in ended:  # the ended episode's last observation, in its own reflection
             if self.flipped[i] and "terminal_observation" in infos[i]:
-                infos[i]["terminal_observation"] = (np.asarray(infos[i]["terminal_observation"]) * OBS_MIRROR
+                infos[i]["terminal_observation"] = (np.asarray(infos[i]["terminal_observation"]) * self.obs_sign[i]
                                                     ).astype(np.float32)
         self._draw(ended)  # SB3's autoreset: obs[i] of an ended sub-env begins its next episode
         return self._reflect(np.asarray(obs)), rewards, dones, infos

@@ -50,9 +50,8 @@ class TrainedPolicy:
         self.normalization = normalization
         self.action_mode = action_mode
         self.lowpass = lowpass
-        self.symmetrize = bool(symmetrize)
-        self.reflection: np.ndarray | None = None  # the observation's signs, filtered fields too
-        if self.symmetrize:
+        self.reflection: np.ndarray | None = None  # with symmetrize: the observation's signs, filtered fields too
+        if symmetrize:
             from train.mirror import OBS_MIRROR
 
             signs = OBS_MIRROR if lowpass is None else np.concatenate([OBS_MIRROR, OBS_MIRROR[lowpass.index]])
@@ -61,6 +60,11 @@ class TrainedPolicy:
                 raise ValueError(f"symmetrize reflects a core id's {len(OBS_MIRROR)} observation fields (and their "
                                  f"filtered copies: {len(signs)} in all); this policy reads {dim}")
             self.reflection = signs
+
+    @property
+    def symmetrize(self) -> bool:
+        """Whether the policy acts symmetrized (``symmetrize`` at construction)."""
+        return self.reflection is not None
 
     def normalize(self, observation: np.ndarray, episode_start: np.ndarray | None = None) -> np.ndarray:
         """VecNormalize's own transform of raw observations, after the low-pass filter (if the
