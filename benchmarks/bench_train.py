@@ -10,10 +10,11 @@ VecNormalize. Target: ours >= 1.2x Pendulum's env-steps/s (the env is never the 
     python benchmarks/bench_train.py
     python benchmarks/bench_train.py --rollouts 1 --n-envs 8 --n-steps 32 --batch-size 128 --epochs 1  # smoke
 
-SAC and TD3 run the settings of ``train/configs/{sac,td3}_voltage.json``, read as ``agv train``
-reads them (sub-envs, network, batch, gradient steps and training frequency, action noise, and
-the smoothness terms of train/smooth.py where the config sets them; only ``learning_starts`` is
-1,000 and the buffer 100k here) for ``--off-policy-steps`` env steps after the warm-up on both
+SAC and TD3 run the settings of their shipped voltage recipes (the configs that
+``train.trained.shipped_config`` names), read as ``agv train`` reads them (sub-envs, network,
+batch, gradient steps and training frequency, action noise, and the smoothness terms of
+train/smooth.py where the config sets them; only ``learning_starts`` is 1,000 and the buffer
+100k here) for ``--off-policy-steps`` env steps after the warm-up on both
 envs, so the ratio says what the env costs beside the updates, which dominate.
 """
 
@@ -95,11 +96,11 @@ WARM_UP = 1000  # learning_starts here: random steps before the first update, no
 
 
 def shipped_args(algo: str) -> Any:
-    """``algo``'s shipped voltage config (``train/configs/{algo}_voltage.json``) as agv train reads it."""
+    """``algo``'s shipped voltage config (:func:`train.trained.shipped_config`) as agv train reads it."""
     from train.learn import args_from_namespace  # defaults included
+    from train.trained import shipped_config
 
-    path = Path(__file__).resolve().parents[1] / "train" / "configs" / f"{algo}_voltage.json"
-    return args_from_namespace(argparse.Namespace(config=str(path)))
+    return args_from_namespace(argparse.Namespace(config=str(shipped_config(algo, "voltage"))))
 
 
 def smoothness(args: Any) -> tuple[float, float, float] | None:

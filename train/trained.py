@@ -21,8 +21,8 @@ from agv_env.validation import choice
 
 __all__ = ["ALGORITHMS", "INFERENCE_THREADS", "POLICIES_DIR", "SHIPPED_ALGOS", "SHIPPED_FILES", "TrainedPolicy",
            "default_policy_modes", "export_policy", "inference_threads", "load_default_policies",
-           "load_default_policy", "load_policy", "policy_dir", "run_args", "saved_algorithm", "shipped_seeds",
-           "strip_optimizer_state", "training_scenarios"]
+           "load_default_policy", "load_policy", "policy_dir", "run_args", "saved_algorithm", "shipped_config",
+           "shipped_seeds", "strip_optimizer_state", "training_scenarios"]
 
 
 class TrainedPolicy:
@@ -238,6 +238,25 @@ def shipped_seeds(algo: str = "ppo", action_mode: str = "voltage") -> tuple[int,
         return ()
     return tuple(sorted(int(p.name[1:]) for p in folder.iterdir()
                         if p.name[:1] == "s" and p.name[1:].isdigit() and (p / "model.zip").is_file()))
+
+
+def shipped_config(algo: str = "ppo", action_mode: str = "voltage") -> Path:
+    """The config file of ``algo``'s shipped recipe in ``action_mode``: the ``train/configs/``
+    file that its shipped seeds' recorded command names (seed 0's; one recipe for all seeds).
+
+    :raises ValueError: nothing shipped there, or a command that names no config of the package
+    """
+    import shlex
+
+    seeds = _check_shipped(algo, action_mode)
+    record = json.loads((policy_dir(algo, action_mode, seeds[0]) / "training.json").read_text())
+    argv = shlex.split(record["command"])
+    name = argv[argv.index("--config") + 1] if "--config" in argv else ""
+    path = POLICIES_DIR.parent / "configs" / Path(name).name
+    if not name.startswith("train/configs/") or not path.is_file():
+        raise ValueError(f"the shipped {algo} {action_mode} policies' command names no config of train/configs/: "
+                         f"{record['command']!r}")
+    return path
 
 
 def default_policy_modes(algo: str = "ppo") -> tuple[str, ...]:

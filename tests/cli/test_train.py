@@ -426,14 +426,44 @@ def test_default_policy_loads_offline_and_predicts_like_sb3(algo: str, mode: str
                                        custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
     with open(folder / "vecnormalize.pkl", "rb") as fh:
         stats = pickle.load(fh)
+    # what the run's args.json asks for, rebuilt here: its observation filter and its symmetrization
+    recorded = json.loads((folder / "args.json").read_text())
+    lowpass = None
+    if recorded.get("obs_lowpass"):
+        from agv_env import default_config
+        from train.lowpass import LowPass
+
+        lowpass = LowPass(recorded["obs_lowpass"], default_config()["control_frequency"])
+    assert policy.symmetrize == bool(recorded.get("symmetrize", False))
     venv = TrackingVecEnv(6, scenario=["random_road", "circle"], action_mode=mode, randomize=True)
     venv.seed(3)
     obs = venv.reset()
+    start = np.ones(6, dtype=bool)
     for _ in range(20):
-        ours, _ = policy.predict(obs)
-        sb3, _ = model.predict(stats.normalize_obs(obs), deterministic=True)
-        np.testing.assert_array_equal(ours, sb3)
-        obs, *_ = venv.step(ours)
+        ours, _ = policy.predict(obs, episode_start=start)
+        seen = obs if lowpass is None else lowpass(obs, start)
+        sb3, _ = model.predict(stats.normalize_obs(seen), deterministic=True)
+        if policy.symmetrize:
+            from train.mirror import ACTION_MIRROR, OBS_MIRROR
+
+            signs = OBS_MIRROR if lowpass is None else np.concatenate([OBS_MIRROR, OBS_MIRROR[lowpass.index]])
+            reflected, _ = model.predict(stats.normalize_obs(seen * signs), deterministic=True)
+            np.testing.assert_allclose(ours, (sb3 + reflected * ACTION_MIRROR) / 2, rtol=0, atol=1e-6)
+        else:
+            np.testing.assert_array_equal(ours, sb3)
+        obs, _, done, _ = venv.step(ours)
+        start = done
+
+
+def test_shipped_config_is_the_config_the_shipped_seeds_command_names() -> None:
+    from train.trained import shipped_config
+
+    for algo, mode, seed in _shipped():
+        record = json.loads((policy_dir(algo, mode, seed) / "training.json").read_text())
+        path = shipped_config(algo, mode)
+        assert path.parent == ROOT / "train" / "configs" and f"--config train/configs/{path.name}" in record["command"]
+    with pytest.raises(ValueError, match="no default sac policy for action_mode 'setpoint'; shipped: voltage"):
+        shipped_config("sac", "setpoint")
 
 
 def test_default_policy_refuses_what_is_not_shipped_naming_what_is() -> None:
@@ -462,9 +492,10 @@ def test_bench_train_smoke(tmp_path: Path) -> None:
     import argparse
 
     from train.learn import args_from_namespace
+    from train.trained import shipped_config
 
     for algo in ("sac", "td3"):  # timed with the smoothness terms of its shipped config, if any
-        a = args_from_namespace(argparse.Namespace(config=str(ROOT / "train" / "configs" / f"{algo}_voltage.json")))
+        a = args_from_namespace(argparse.Namespace(config=str(shipped_config(algo, "voltage"))))
         terms = [a.smooth_temporal, a.smooth_spatial, a.smooth_sigma]
         assert data["off_policy"][algo]["smoothness"] == (terms if terms[0] or terms[1] else None)
         assert data["off_policy"][algo]["settings"] == {  # timed with the config's own update schedule

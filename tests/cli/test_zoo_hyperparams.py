@@ -15,9 +15,10 @@ import pytest
 import yaml
 
 from train.learn import OFF_POLICY, LinearSchedule, TrainArgs, algorithm_kwargs, args_from_namespace, run_env_kwargs
+from train.trained import shipped_config
 
 ROOT = Path(__file__).resolve().parents[2]
-RECIPES = {"ppo": "voltage.json", "sac": "sac_voltage.json", "td3": "td3_voltage.json"}
+ALGOS = ("ppo", "sac", "td3")  # each file holds its algorithm's shipped voltage recipe
 # no zoo key: a file that cannot carry them says so
 SMOOTHNESS = ("smooth_temporal", "smooth_spatial", "obs_lowpass", "mirror", "symmetrize")
 
@@ -58,9 +59,9 @@ def _close(a: Any, b: Any, where: str) -> None:
         assert a == b, f"{where}: {a!r} != {b!r}"
 
 
-@pytest.mark.parametrize("algo", sorted(RECIPES))
+@pytest.mark.parametrize("algo", ALGOS)
 def test_each_zoo_file_holds_its_shipped_recipe(algo: str) -> None:
-    args = args_from_namespace(argparse.Namespace(config=str(ROOT / "train" / "configs" / RECIPES[algo])))
+    args = args_from_namespace(argparse.Namespace(config=str(shipped_config(algo, "voltage"))))
     assert args.algo == algo
     text = (ROOT / "train" / "hyperparams" / f"{algo}.yml").read_text()
     zoo = yaml.safe_load(text)  # anchors, merge keys and !!float, as rl_zoo3 reads them
@@ -82,7 +83,7 @@ def test_each_zoo_file_holds_its_shipped_recipe(algo: str) -> None:
 
 
 def test_the_check_sees_a_drifted_file() -> None:
-    args = args_from_namespace(argparse.Namespace(config=str(ROOT / "train" / "configs" / RECIPES["sac"])))
+    args = args_from_namespace(argparse.Namespace(config=str(shipped_config("sac", "voltage"))))
     entry = _plain(_zoo(args))
     drifted = {**entry, "env_kwargs": {**entry["env_kwargs"], "max_slip_angle": 0.5}}
     with pytest.raises(AssertionError, match="max_slip_angle"):
