@@ -1,8 +1,11 @@
 # rl-baselines3-zoo hyperparameters of SAC for the agv_env ids: those of the shipped voltage recipe
-# (train/configs/sac_voltage.json, see docs/training.md), its env under agv_env/Tracking-v0 and
-# its hyperparameters alone on agv_env/RandomRoad-v0. tests/cli/test_zoo_hyperparams.py checks them
-# against the config. The recipe's smooth_temporal: 0.2 (a term on SAC's actor, train/smooth.py)
-# has no zoo key: a zoo run trains without it.
+# (train/configs/sac_symmetric_voltage.json, see docs/training.md), its env under agv_env/Tracking-v0
+# and its hyperparameters alone on agv_env/RandomRoad-v0. tests/cli/test_zoo_hyperparams.py checks
+# them against the config. Three of the recipe's fields have no zoo key, so a zoo run trains and acts
+# without them: smooth_temporal: 0.2 (a term on SAC's actor, train/smooth.py), obs_lowpass (the
+# lateral error low-pass filtered at 2 s and appended to the observation, train/lowpass.py) and
+# symmetrize (the trained policy acting as the mean of itself and its left-right reflection,
+# train/trained.py).
 # python -m rl_zoo3.train --algo sac --env agv_env/Tracking-v0 \
 #     --gym-packages agv_env -conf train/hyperparams/sac.yml
 agv_env/RandomRoad-v0: &agv-defaults
@@ -47,5 +50,5 @@ agv_env/Tracking-v0:
         max_curvature_rate: 0.03
         segment_length: [5.0, 60.0]
     initial_noise: {lateral: 1.0, heading: 0.4, speed: 2.0}
-    reward_shapes: {lateral: absolute}
-    reward_scales: {lateral: 1.0}
+    reward_shapes: {lateral: absolute, speed: absolute}
+    reward_scales: {lateral: 1.0, speed: 2.0}
