@@ -206,7 +206,8 @@ def test_init_from_starts_from_the_named_seeds_weights_and_statistics(tmp_path: 
         folder = policy_dir(algo, "voltage", 0)
         shipped_args = json.loads((folder / "args.json").read_text())
         args = TrainArgs(algo=algo, action_mode="voltage", seed=0, n_envs=2, batch_size=256,
-                         net_arch=shipped_args["net_arch"], init_from=str(folder.parent / "s{seed}"))
+                         net_arch=shipped_args["net_arch"], obs_lowpass=shipped_args.get("obs_lowpass", {}),
+                         init_from=str(folder.parent / "s{seed}"))
         env = VecNormalize(run_vec_env(args, 2))
         model = algorithm_class(algo)("MlpPolicy", env, **algorithm_kwargs(args, env.action_space), device="cpu",
                                       seed=0)
