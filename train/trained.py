@@ -252,7 +252,7 @@ def shipped_config(algo: str = "ppo", action_mode: str = "voltage") -> Path:
     record = json.loads((policy_dir(algo, action_mode, seeds[0]) / "training.json").read_text())
     argv = shlex.split(record["command"])
     name = argv[argv.index("--config") + 1] if "--config" in argv else ""
-    path = POLICIES_DIR.parent / "configs" / Path(name).name
+    path = POLICIES_DIR.parents[1] / name  # the command names it from the repo's root (or site-packages')
     if not name.startswith("train/configs/") or not path.is_file():
         raise ValueError(f"the shipped {algo} {action_mode} policies' command names no config of train/configs/: "
                          f"{record['command']!r}")

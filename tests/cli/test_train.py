@@ -434,7 +434,8 @@ def test_default_policy_loads_offline_and_predicts_like_sb3(algo: str, mode: str
         from agv_env import default_config
         from train.lowpass import LowPass
 
-        lowpass = LowPass(recorded["obs_lowpass"], default_config()["control_frequency"])
+        rate = recorded.get("env_options", {}).get("control_frequency", default_config()["control_frequency"])
+        lowpass = LowPass(recorded["obs_lowpass"], rate)
     assert policy.symmetrize == bool(recorded.get("symmetrize", False))
     venv = TrackingVecEnv(6, scenario=["random_road", "circle"], action_mode=mode, randomize=True)
     venv.seed(3)
