@@ -141,7 +141,7 @@ class TrainArgs:
         "",
         "a run or policy folder (model.zip, vecnormalize.pkl) of the same algorithm and networks whose weights and "
         "observation statistics start this run, a fine-tuning stage ('{seed}' in it: this run's seed); "
-        "optimizers, reward scaling, SAC's temperature and replay buffer start afresh")
+        "SAC's temperature goes on from the source's; optimizers, reward scaling and replay buffer start afresh")
     out: str = arg("runs", "folder the run folder is created in")
     progress_bar: bool = arg(True, "show a progress bar (tqdm / rich)")
 
@@ -286,9 +286,10 @@ def warm_start(model: Any, env: Any, folder: Path) -> dict[str, Any]:
     import hashlib
     import pickle
 
+    import torch
     from stable_baselines3.common.save_util import load_from_zip_file
 
-    data, params, _ = load_from_zip_file(folder / "model.zip", device="cpu")
+    data, params, variables = load_from_zip_file(folder / "model.zip", device="cpu")
     saved_space = data.get("observation_space") if data else None
     if saved_space is not None and saved_space.shape != env.observation_space.shape:
         raise ValueError(f"init_from {str(folder)!r}: observations of shape {saved_space.shape}, "
@@ -299,6 +300,11 @@ def warm_start(model: Any, env: Any, folder: Path) -> dict[str, Any]:
         saved = (data or {}).get("policy_kwargs", {}).get("net_arch")
         raise ValueError(f"init_from {str(folder)!r}: its networks ({saved}) do not match this run's "
                          f"net_arch {model.policy_kwargs.get('net_arch')}") from exc
+    if getattr(model, "log_ent_coef", None) is not None and variables and "log_ent_coef" in variables:
+        # SAC's temperature goes on from the source's: a fresh one (1.0) would be hundreds of times
+        # a trained policy's and drown the reward in entropy for the first tens of thousands of updates
+        with torch.no_grad():
+            model.log_ent_coef.copy_(variables["log_ent_coef"])
     with open(folder / "vecnormalize.pkl", "rb") as f:
         source = pickle.load(f)  # unpickles: load only folders you trust, as with load_policy
     env.obs_rms = copy.deepcopy(source.obs_rms)

@@ -216,6 +216,10 @@ def test_init_from_starts_from_the_named_seeds_weights_and_statistics(tmp_path: 
         assert model.policy.state_dict().keys() == shipped.keys()
         for name, tensor in model.policy.state_dict().items():
             assert torch.equal(tensor, shipped[name]), (algo, name)
+        if algo == "sac":  # the temperature goes on from the source's, not SB3's fresh 1.0
+            source_temperature = algorithm_class(algo).load(folder / "model.zip", device="cpu").log_ent_coef
+            assert torch.equal(model.log_ent_coef.detach(), source_temperature.detach())
+            assert float(model.log_ent_coef.exp()) < 0.1
         env.close()
 
 
