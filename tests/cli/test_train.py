@@ -219,7 +219,7 @@ def test_init_from_starts_from_the_named_seeds_weights_and_statistics(tmp_path: 
         if algo == "sac":  # the temperature goes on from the source's, not SB3's fresh 1.0
             source_temperature = algorithm_class(algo).load(folder / "model.zip", device="cpu").log_ent_coef
             assert torch.equal(model.log_ent_coef.detach(), source_temperature.detach())
-            assert float(model.log_ent_coef.exp()) < 0.1
+            assert float(model.log_ent_coef.detach().exp()) < 0.1
         env.close()
 
 
