@@ -281,8 +281,9 @@ def init_source(args: TrainArgs) -> Path:
 
 
 def warm_start(model: Any, env: Any, folder: Path) -> dict[str, Any]:
-    """Load the weights of ``folder``'s model into ``model``'s networks and its observation
-    statistics into ``env`` (a VecNormalize); returns what ``training.json`` records of it."""
+    """Load the weights of ``folder``'s model into ``model``'s networks (and SAC's temperature,
+    where both have one) and its observation statistics into ``env`` (a VecNormalize); returns what
+    ``training.json`` records of it."""
     import hashlib
     import pickle
 
