@@ -212,13 +212,13 @@ def test_init_from_starts_from_the_named_seeds_weights_and_statistics(tmp_path: 
         model = algorithm_class(algo)("MlpPolicy", env, **algorithm_kwargs(args, env.action_space), device="cpu",
                                       seed=0)
         warm_start(model, env, init_source(args))
-        shipped = algorithm_class(algo).load(folder / "model.zip", device="cpu").policy.state_dict()
+        source = algorithm_class(algo).load(folder / "model.zip", device="cpu")
+        shipped = source.policy.state_dict()
         assert model.policy.state_dict().keys() == shipped.keys()
         for name, tensor in model.policy.state_dict().items():
             assert torch.equal(tensor, shipped[name]), (algo, name)
         if algo == "sac":  # the temperature goes on from the source's, not SB3's fresh 1.0
-            source_temperature = algorithm_class(algo).load(folder / "model.zip", device="cpu").log_ent_coef
-            assert torch.equal(model.log_ent_coef.detach(), source_temperature.detach())
+            assert torch.equal(model.log_ent_coef.detach(), source.log_ent_coef.detach())
             assert float(model.log_ent_coef.detach().exp()) < 0.1
         env.close()
 
