@@ -250,7 +250,15 @@ def _start_run(tmp_path: Path, min_checkpoint: int) -> tuple[subprocess.Popen[by
     """Start an 8192-step training run; return once it has a checkpoint of at least
     ``min_checkpoint`` steps (with that count), or after 120 s (with None)."""
     cmd = [sys.executable, "-m", "train.cli", "train", "--config", str(_config(tmp_path))]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    # a shell without job control (`make test &`, a CI runner's script) starts its background jobs
+    # with SIGINT ignored, and an ignored signal stays ignored across exec: the run would never see
+    # Ctrl-C. A handler installed here is reset to the default on exec, so the run gets its
+    # KeyboardInterrupt wherever the suite was started from.
+    handler = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    finally:
+        signal.signal(signal.SIGINT, handler)
     deadline = time.time() + 120
     while time.time() < deadline:
         runs = [p for p in (tmp_path / "runs").glob("*") if p.is_dir()] if (tmp_path / "runs").exists() else []
@@ -531,8 +539,8 @@ def test_sigint_at_any_moment_resumes_to_the_requested_timesteps(tmp_path: Path,
     os.kill(proc.pid, signal.SIGINT)
     proc.wait(timeout=120)
     run = _run_dir(tmp_path / "runs")
-    if (run / "model.zip").exists():
-        pytest.skip("the run finished before the interrupt")
+    # the 15 rollouts left after the first checkpoint cannot run in 0.45 s: an ignored SIGINT would finish
+    assert proc.returncode == 130 and not (run / "model.zip").exists(), "the run did not stop at the interrupt"
     saved = json.loads((run / "latest.json").read_text())["num_timesteps"]
     assert saved % 512 == 0  # a whole number of rollouts: nothing counted that was not learned from
     res = subprocess.run([sys.executable, "-m", "train.cli", "train", "--resume", str(run)], cwd=ROOT,
