@@ -115,7 +115,10 @@ class TrainArgs:
     gae_lambda: float = arg(0.95, "PPO: GAE lambda")
     clip_range: float = arg(0.2, "PPO: clipping parameter")
     ent_coef: float = arg(0.0, "PPO: entropy bonus coefficient (SAC tunes its own temperature: 'auto')")
-    net_arch: list[int] = arg([64, 64], "hidden layers of the policy and value (or Q) networks")
+    net_arch: list[int] | dict[str, list[int]] = arg(
+        [64, 64],
+        "hidden layers of every network, or of each apart in a --config file: {\"pi\": [...], \"qf\": [...]} "
+        "(SAC, TD3: actor and critics), {\"pi\": [...], \"vf\": [...]} (PPO: policy and value)")
     log_std_init: float = arg(
         0.0,
         "PPO: initial log standard deviation of the Gaussian policy (0: std 1, the whole normalized action range)")
@@ -216,6 +219,7 @@ def validate(args: TrainArgs) -> None:
                  "eval_episodes", "buffer_size", "train_freq"):
         integer(name, getattr(args, name), 1)
     integer("learning_starts", args.learning_starts, 0)
+    validate_net_arch(args)
     if args.gradient_steps != -1:
         integer("gradient_steps", args.gradient_steps, 1)
     if not (0.0 < args.tau <= 1.0):
@@ -259,6 +263,30 @@ def validate(args: TrainArgs) -> None:
         gym.make(env.env_id, **kwargs).close()
     else:
         make_config({**env.kwargs, **kwargs})
+
+
+NET_ARCH_KEYS = {"ppo": ("pi", "vf"), "sac": ("pi", "qf"), "td3": ("pi", "qf")}  # SB3's names of the networks
+
+
+def validate_net_arch(args: TrainArgs) -> None:
+    """A dict ``net_arch`` names exactly the algorithm's networks (SB3 would ignore a misspelt one
+    or fail on a missing one deep in its constructor); a list is every network's."""
+    if not isinstance(args.net_arch, dict):
+        return
+    keys = NET_ARCH_KEYS[args.algo]
+    if set(args.net_arch) != set(keys):
+        raise ValueError(f"net_arch for {args.algo} as a dict needs exactly the keys {list(keys)}, got "
+                         f"{sorted(args.net_arch)}; or give one list of layer widths for every network")
+    for key, layers in args.net_arch.items():
+        if not isinstance(layers, list):
+            raise ValueError(f"net_arch[{key!r}] must be a list of layer widths, got {layers!r}")
+
+
+def net_arch_kwarg(args: TrainArgs) -> list[int] | dict[str, list[int]]:
+    """``net_arch`` as SB3's policies take it (a fresh copy: SB3 keeps it in the saved model)."""
+    if isinstance(args.net_arch, dict):
+        return {key: list(layers) for key, layers in args.net_arch.items()}
+    return list(args.net_arch)
 
 
 OWN_ENV_KEYS = ("scenario", "action_mode", "randomize", "horizon")
@@ -552,7 +580,7 @@ def algorithm_class(algo: str) -> Any:
 def algorithm_kwargs(args: TrainArgs, action_space: Any) -> dict[str, Any]:
     """The constructor arguments of ``args.algo`` from the run's fields (each algorithm's own)."""
     common = {"learning_rate": learning_rate(args), "batch_size": args.batch_size, "gamma": args.gamma,
-              "policy_kwargs": {"net_arch": list(args.net_arch)}}
+              "policy_kwargs": {"net_arch": net_arch_kwarg(args)}}
     if args.algo == "ppo":
         common["policy_kwargs"]["log_std_init"] = args.log_std_init
         return {**common, "n_steps": args.n_steps, "n_epochs": args.n_epochs, "gae_lambda": args.gae_lambda,

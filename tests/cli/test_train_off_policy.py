@@ -173,3 +173,50 @@ def test_rl_zoo_trains_sac_and_td3_on_the_ids_with_the_shipped_hyperparams(tmp_p
     assert res.returncode == 0, res.stderr[-2000:]
     (run,) = (tmp_path / algo).iterdir()
     assert (run / "agv_env-Tracking-v0.zip").exists()
+
+
+@pytest.mark.parametrize(("algo", "arch"), [("sac", {"pi": [24, 24, 24], "qf": [16]}),
+                                            ("td3", {"pi": [24, 24, 24], "qf": [16]}),
+                                            ("ppo", {"pi": [24, 24, 24], "vf": [16]})])
+def test_net_arch_per_network_builds_each_network_as_given_and_survives_a_save(
+        tmp_path: Path, algo: str, arch: dict[str, list[int]]) -> None:
+    import gymnasium as gym
+    import torch
+
+    from train.learn import TrainArgs, algorithm_class, algorithm_kwargs, validate
+
+    args = TrainArgs(algo=algo, net_arch=arch, n_envs=2, n_steps=16, batch_size=32, buffer_size=100)
+    validate(args)
+    env = gym.make("agv_env/Tracking-v0")
+    model = algorithm_class(algo)("MlpPolicy", env, **algorithm_kwargs(args, env.action_space), device="cpu")
+    model.save(tmp_path / "model.zip")
+    loaded = algorithm_class(algo).load(tmp_path / "model.zip", device="cpu")
+    for policy in (model.policy, loaded.policy):
+        # the hidden layers' widths: every Linear's output but the output layer's
+        if algo == "ppo":
+            nets = {"pi": (policy.mlp_extractor.policy_net, 0), "vf": (policy.mlp_extractor.value_net, 0)}
+        else:
+            actor = policy.actor.latent_pi if algo == "sac" else policy.actor.mu  # TD3's mu ends in the action layer
+            nets = {"pi": (actor, 0 if algo == "sac" else 1), "qf": (policy.critic.q_networks[0], 1)}
+        widths = {key: [m.out_features for m in net if isinstance(m, torch.nn.Linear)][:len(arch[key])]
+                  for key, (net, _) in nets.items()}
+        depth = {key: sum(isinstance(m, torch.nn.Linear) for m in net) - out for key, (net, out) in nets.items()}
+        assert widths == arch and depth == {key: len(layers) for key, layers in arch.items()}
+    env.close()
+
+
+def test_a_net_arch_dict_must_name_the_algorithms_networks(tmp_path: Path) -> None:
+    from train.cli import main
+    from train.learn import TrainArgs, validate
+
+    with pytest.raises(ValueError, match=r"net_arch for sac as a dict needs exactly the keys \['pi', 'qf'\], "
+                                         r"got \['pi', 'vf'\]"):
+        validate(TrainArgs(algo="sac", net_arch={"pi": [8], "vf": [8]}))
+    with pytest.raises(ValueError, match=r"\['pi', 'vf'\], got \['pi'\]"):
+        validate(TrainArgs(algo="ppo", net_arch={"pi": [8]}))
+    with pytest.raises(ValueError, match=r"net_arch\['qf'\] must be a list of layer widths, got 8"):
+        validate(TrainArgs(algo="td3", net_arch={"pi": [8], "qf": 8}))
+    cfg = tmp_path / "bad.json"
+    cfg.write_text(json.dumps({"algo": "td3", "net_arch": {"actor": [8], "critic": [8]}, "out": str(tmp_path)}))
+    assert main(["train", "--config", str(cfg)]) == 2
+    assert not any(tmp_path.glob("*/args.json"))  # refused before a run folder is made
