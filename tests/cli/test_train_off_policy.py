@@ -185,7 +185,7 @@ def test_net_arch_per_network_builds_each_network_as_given_and_survives_a_save(
 
     from train.learn import TrainArgs, algorithm_class, algorithm_kwargs, validate
 
-    args = TrainArgs(algo=algo, net_arch=arch, n_envs=2, n_steps=16, batch_size=32, buffer_size=100)
+    args = TrainArgs(algo=algo, net_arch=arch, n_envs=1, n_steps=32, batch_size=32, buffer_size=100)
     validate(args)
     env = gym.make("agv_env/Tracking-v0")
     model = algorithm_class(algo)("MlpPolicy", env, **algorithm_kwargs(args, env.action_space), device="cpu")
