@@ -282,13 +282,6 @@ def validate_net_arch(args: TrainArgs) -> None:
             raise ValueError(f"net_arch[{key!r}] must be a list of layer widths, got {layers!r}")
 
 
-def net_arch_kwarg(args: TrainArgs) -> list[int] | dict[str, list[int]]:
-    """``net_arch`` as SB3's policies take it (a fresh copy: SB3 keeps it in the saved model)."""
-    if isinstance(args.net_arch, dict):
-        return {key: list(layers) for key, layers in args.net_arch.items()}
-    return list(args.net_arch)
-
-
 OWN_ENV_KEYS = ("scenario", "action_mode", "randomize", "horizon")
 MIRROR_SEED_TAG = 0x6D6972  # the mirror draws' generator: [tag, seed], apart from the envs' own streams
 
@@ -580,7 +573,7 @@ def algorithm_class(algo: str) -> Any:
 def algorithm_kwargs(args: TrainArgs, action_space: Any) -> dict[str, Any]:
     """The constructor arguments of ``args.algo`` from the run's fields (each algorithm's own)."""
     common = {"learning_rate": learning_rate(args), "batch_size": args.batch_size, "gamma": args.gamma,
-              "policy_kwargs": {"net_arch": net_arch_kwarg(args)}}
+              "policy_kwargs": {"net_arch": copy.deepcopy(args.net_arch)}}  # SB3 keeps it
     if args.algo == "ppo":
         common["policy_kwargs"]["log_std_init"] = args.log_std_init
         return {**common, "n_steps": args.n_steps, "n_epochs": args.n_epochs, "gae_lambda": args.gae_lambda,

@@ -191,17 +191,18 @@ def test_net_arch_per_network_builds_each_network_as_given_and_survives_a_save(
     model = algorithm_class(algo)("MlpPolicy", env, **algorithm_kwargs(args, env.action_space), device="cpu")
     model.save(tmp_path / "model.zip")
     loaded = algorithm_class(algo).load(tmp_path / "model.zip", device="cpu")
+    def hidden(net: torch.nn.Module, ends_in_output: bool) -> list[int]:  # the hidden layers' widths
+        widths = [m.out_features for m in net if isinstance(m, torch.nn.Linear)]
+        return widths[:-1] if ends_in_output else widths
+
     for policy in (model.policy, loaded.policy):
-        # the hidden layers' widths: every Linear's output but the output layer's
         if algo == "ppo":
-            nets = {"pi": (policy.mlp_extractor.policy_net, 0), "vf": (policy.mlp_extractor.value_net, 0)}
-        else:
-            actor = policy.actor.latent_pi if algo == "sac" else policy.actor.mu  # TD3's mu ends in the action layer
-            nets = {"pi": (actor, 0 if algo == "sac" else 1), "qf": (policy.critic.q_networks[0], 1)}
-        widths = {key: [m.out_features for m in net if isinstance(m, torch.nn.Linear)][:len(arch[key])]
-                  for key, (net, _) in nets.items()}
-        depth = {key: sum(isinstance(m, torch.nn.Linear) for m in net) - out for key, (net, out) in nets.items()}
-        assert widths == arch and depth == {key: len(layers) for key, layers in arch.items()}
+            nets = {"pi": (policy.mlp_extractor.policy_net, False), "vf": (policy.mlp_extractor.value_net, False)}
+        elif algo == "sac":
+            nets = {"pi": (policy.actor.latent_pi, False), "qf": (policy.critic.q_networks[0], True)}
+        else:  # TD3's actor is one Sequential that ends in the action layer
+            nets = {"pi": (policy.actor.mu, True), "qf": (policy.critic.q_networks[0], True)}
+        assert {key: hidden(*net) for key, net in nets.items()} == arch
     env.close()
 
 
