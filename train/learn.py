@@ -42,7 +42,7 @@ from agv_env import ACTION_MODES, make_config, resolve_env
 from agv_env.config import scaled_ranges
 from agv_env.files import write_json_atomic
 from agv_env.params import resolve_params
-from agv_env.validation import choice, integer
+from agv_env.validation import choice, finite, integer, nonnegative, positive
 from train.checkpoints import (
     REPLAY_BUFFER_FILE,
     latest_checkpoint,
@@ -219,6 +219,14 @@ def validate(args: TrainArgs) -> None:
                  "eval_episodes", "buffer_size", "train_freq"):
         integer(name, getattr(args, name), 1)
     integer("learning_starts", args.learning_starts, 0)
+    positive("learning_rate", args.learning_rate)
+    if not 0.0 < finite("gamma", args.gamma) <= 1.0:
+        raise ValueError(f"gamma must be a discount factor in (0, 1], got {args.gamma!r}")
+    if not 0.0 <= finite("gae_lambda", args.gae_lambda) <= 1.0:
+        raise ValueError(f"gae_lambda must be in [0, 1], got {args.gae_lambda!r}")
+    positive("clip_range", args.clip_range)
+    nonnegative("ent_coef", args.ent_coef)
+    finite("log_std_init", args.log_std_init)
     validate_net_arch(args)
     if args.gradient_steps != -1:
         integer("gradient_steps", args.gradient_steps, 1)
@@ -270,16 +278,22 @@ NET_ARCH_KEYS = {"ppo": ("pi", "vf"), "sac": ("pi", "qf"), "td3": ("pi", "qf")} 
 
 def validate_net_arch(args: TrainArgs) -> None:
     """A dict ``net_arch`` names exactly the algorithm's networks (SB3 would ignore a misspelt one
-    or fail on a missing one deep in its constructor); a list is every network's."""
-    if not isinstance(args.net_arch, dict):
-        return
-    keys = NET_ARCH_KEYS[args.algo]
-    if set(args.net_arch) != set(keys):
-        raise ValueError(f"net_arch for {args.algo} as a dict needs exactly the keys {list(keys)}, got "
-                         f"{sorted(args.net_arch)}; or give one list of layer widths for every network")
-    for key, layers in args.net_arch.items():
+    or fail on a missing one deep in its constructor); a list is every network's. Each is a list
+    of hidden-layer widths, integers >= 1 (an empty list: no hidden layer)."""
+    arch = args.net_arch
+    if isinstance(arch, dict):
+        keys = NET_ARCH_KEYS[args.algo]
+        if set(arch) != set(keys):
+            raise ValueError(f"net_arch for {args.algo} as a dict needs exactly the keys {list(keys)}, got "
+                             f"{sorted(arch)}; or give one list of layer widths for every network")
+        networks = {f"net_arch[{key!r}]": layers for key, layers in arch.items()}
+    else:
+        networks = {"net_arch": arch}
+    for name, layers in networks.items():
         if not isinstance(layers, list):
-            raise ValueError(f"net_arch[{key!r}] must be a list of layer widths, got {layers!r}")
+            raise ValueError(f"{name} must be a list of layer widths, got {layers!r}")
+        for i, width in enumerate(layers):
+            integer(f"{name}[{i}] (a layer width)", width, 1)
 
 
 OWN_ENV_KEYS = ("scenario", "action_mode", "randomize", "horizon")

@@ -76,13 +76,17 @@ def test_a_killed_sweep_resumes_and_each_trial_ends_at_its_steps(tmp_path: Path)
 
 @pytest.mark.slow
 def test_a_trial_that_raises_is_reported_and_the_others_finish(tmp_path: Path) -> None:
-    # a negative layer width passes the sweep's checks and fails inside its trial, in torch
-    proc = _sweep(tmp_path, "--algos", "ppo", "--seeds", "0", "--grid", '{"net_arch": [[16, 16], [-1]]}')
+    # both trials start from the shipped PPO policy (64 x 64), which passes the sweep's checks; the
+    # second trial's networks do not fit its weights, found when its run loads them
+    shipped = str(ROOT / "train" / "policies" / "ppo" / "voltage" / "s0")
+    proc = _sweep(tmp_path, "--algos", "ppo", "--seeds", "0", "--grid", '{"net_arch": [[64, 64], [16, 16]]}',
+                  config={"init_from": shipped})
     out, err = proc.communicate(timeout=900)
     assert proc.returncode == 1, err[-3000:]
     trials = {t["name"]: t for t in json.loads((tmp_path / "sweep" / "sweep.json").read_text())["trials"]}
     assert trials["ppo__s0__g0"]["status"] == "done" and trials["ppo__s0__g0"]["num_timesteps"] == 2048
-    assert trials["ppo__s0__g1"]["status"] == "error" and trials["ppo__s0__g1"]["error"]
+    failed = trials["ppo__s0__g1"]
+    assert failed["status"] == "error" and "do not match this run's net_arch" in failed["error"]
     assert "2 trials (1 failed)" in out
 
 

@@ -138,6 +138,40 @@ def test_train_rejects_bad_arguments(tmp_path: Path) -> None:
     assert not [p for p in tmp_path.iterdir() if p.is_dir()]  # no run folder was started
 
 
+@pytest.mark.parametrize(("field", "value", "message"), [
+    ("learning_rate", 0.0, r"learning_rate must be a finite number > 0, got 0\.0"),
+    ("learning_rate", float("nan"), r"learning_rate must be a finite number > 0, got nan"),
+    ("gamma", 1.5, r"gamma must be a discount factor in \(0, 1\], got 1\.5"),
+    ("gamma", True, r"gamma must be a finite number, got True"),
+    ("gae_lambda", -0.1, r"gae_lambda must be in \[0, 1\], got -0\.1"),
+    ("clip_range", -0.2, r"clip_range must be a finite number > 0"),
+    ("ent_coef", float("inf"), r"ent_coef must be a finite number >= 0, got inf"),
+    ("log_std_init", float("nan"), r"log_std_init must be a finite number, got nan"),
+    ("net_arch", [64, -1], r"net_arch\[1\] \(a layer width\) must be an integer >= 1, got -1"),
+    ("net_arch", [64, 32.5], r"net_arch\[1\] \(a layer width\) must be an integer >= 1, got 32\.5"),
+    ("net_arch", {"pi": [8, 0], "vf": [8]}, r"net_arch\['pi'\]\[1\] \(a layer width\) must be an integer >= 1"),
+])
+def test_train_refuses_an_out_of_range_hyperparameter_naming_it(tmp_path: Path, field: str, value: object,
+                                                                 message: str) -> None:
+    """What SB3 and torch would take silently (a discount of 1.5) or fail on deep in a run (a
+    negative layer width) is refused before a run folder is made."""
+    from train.learn import TrainArgs, validate
+
+    with pytest.raises(ValueError, match=message):
+        validate(TrainArgs(**{field: value}))  # type: ignore[arg-type]
+    cfg = tmp_path / "bad.json"
+    cfg.write_text(json.dumps({field: value, "out": str(tmp_path)}, allow_nan=True))
+    assert main(["train", "--config", str(cfg)]) == 2
+    assert not [p for p in tmp_path.iterdir() if p.is_dir()]
+
+
+def test_net_arch_may_have_no_hidden_layer() -> None:
+    from train.learn import TrainArgs, validate
+
+    validate(TrainArgs(net_arch=[]))  # a linear policy: SB3 builds it
+    validate(TrainArgs(algo="sac", net_arch={"pi": [], "qf": [8]}))
+
+
 def test_randomize_scale_sets_the_training_vehicles_ranges_and_refuses_bad_ones(tmp_path: Path) -> None:
     """``randomize_scale`` multiplies the nominal vehicle: the training sub-envs draw cornering
     stiffness down to 0.4x (randomize=True's 0.5x is the floor without it), the other fields keep
