@@ -128,6 +128,9 @@ class TrainArgs:
     gradient_steps: int = arg(1, "SAC, TD3: gradient steps per update (-1: one per transition collected)")
     tau: float = arg(0.005, "SAC, TD3: soft update coefficient of the target networks")
     action_noise: float = arg(0.1, "TD3: std of the Gaussian exploration noise on the normalized action")
+    target_entropy: float = arg(
+        -1.0, "SAC: the entropy its temperature is tuned to hold, per action dimension (-1: SB3's 'auto'); "
+        "lower, narrower exploration noise")
     smooth_temporal: float = arg(
         0.0, "SAC, TD3: weight of the temporal smoothness term on the actor (CAPS, train/smooth.py; 0: off)")
     smooth_spatial: float = arg(
@@ -232,6 +235,9 @@ def validate(args: TrainArgs) -> None:
         integer("gradient_steps", args.gradient_steps, 1)
     if not (0.0 < args.tau <= 1.0):
         raise ValueError(f"tau must be in (0, 1], got {args.tau!r}")
+    finite("target_entropy", args.target_entropy)
+    if args.algo != "sac" and args.target_entropy != TrainArgs.target_entropy:
+        raise ValueError(f"target_entropy is SAC's (its temperature's target), not {args.algo}'s")
     if not (math.isfinite(args.action_noise) and args.action_noise >= 0.0):
         raise ValueError(f"action_noise must be a finite std >= 0, got {args.action_noise!r}")
     for name, weight in (("smooth_temporal", args.smooth_temporal), ("smooth_spatial", args.smooth_spatial)):
@@ -595,7 +601,9 @@ def algorithm_kwargs(args: TrainArgs, action_space: Any) -> dict[str, Any]:
     off = {**common, "buffer_size": args.buffer_size, "learning_starts": args.learning_starts,
            "train_freq": args.train_freq, "gradient_steps": args.gradient_steps, "tau": args.tau}
     if args.algo == "sac":
-        return {**off, "ent_coef": "auto"}
+        if args.target_entropy == TrainArgs.target_entropy:
+            return {**off, "ent_coef": "auto"}  # SB3's own target, -1 per action dimension
+        return {**off, "ent_coef": "auto", "target_entropy": args.target_entropy * int(np.prod(action_space.shape))}
     from stable_baselines3.common.noise import NormalActionNoise
 
     n = int(np.prod(action_space.shape))

@@ -221,3 +221,30 @@ def test_a_net_arch_dict_must_name_the_algorithms_networks(tmp_path: Path) -> No
     cfg.write_text(json.dumps({"algo": "td3", "net_arch": {"actor": [8], "critic": [8]}, "out": str(tmp_path)}))
     assert main(["train", "--config", str(cfg)]) == 2
     assert not any(tmp_path.glob("*/args.json"))  # refused before a run folder is made
+
+
+def test_sac_target_entropy_sets_the_temperatures_target_per_action_dimension() -> None:
+    """-1 per dimension is SB3's 'auto'; a lower target makes the temperature fall faster from
+    the same start (same seed, same updates otherwise); the field is SAC's alone."""
+    import gymnasium as gym
+
+    from train.learn import TrainArgs, algorithm_class, algorithm_kwargs, validate
+
+    temperatures = {}
+    for target in (-1.0, -3.0):
+        args = TrainArgs(algo="sac", target_entropy=target, net_arch=[16], batch_size=32, buffer_size=1000,
+                         learning_starts=100)
+        validate(args)
+        env = gym.make("agv_env/Tracking-v0", horizon=2.0)
+        model = algorithm_class("sac")("MlpPolicy", env, **algorithm_kwargs(args, env.action_space), seed=0,
+                                       device="cpu")
+        assert model.target_entropy == target * 2  # two action dimensions
+        model.learn(300)
+        temperatures[target] = model.log_ent_coef.exp().item()
+        env.close()
+    assert temperatures[-3.0] < temperatures[-1.0]
+    for algo in ("ppo", "td3"):
+        with pytest.raises(ValueError, match=f"target_entropy is SAC's .*not {algo}'s"):
+            validate(TrainArgs(algo=algo, target_entropy=-3.0))
+    with pytest.raises(ValueError, match="target_entropy must be a finite number, got nan"):
+        validate(TrainArgs(algo="sac", target_entropy=float("nan")))
