@@ -92,6 +92,11 @@ class TrainArgs:
         "{observation field: time constant [s]} (JSON): each named field low-pass filtered (first order, restarted "
         "at each episode start) appended to the observation, a slow memory of offsets, e.g. "
         '{"lateral_error": 2.0}; the trained policy\'s predict applies the same filter (train/lowpass.py)')
+    obs_fine: dict[str, Any] = arg(
+        {},
+        "{observation field: scale [its unit]} (JSON): each named field appended once more as tanh(field / scale), "
+        "its resolution near 0 kept through normalization, e.g. {\"lateral_error\": 0.1}; the trained policy's "
+        "predict appends the same (train/fine.py)")
     mirror: float = arg(
         0.0,
         "the probability that a training episode is reflected left for right (observation and steering negated "
@@ -259,6 +264,10 @@ def validate(args: TrainArgs) -> None:
         from train.lowpass import validate_lowpass
 
         validate_lowpass(args.obs_lowpass)
+    if args.obs_fine:
+        from train.fine import validate_fine
+
+        validate_fine(args.obs_fine)
     if args.mirror:
         from train.mirror import validate_mirror
 
@@ -392,7 +401,8 @@ def run_vec_env(args: TrainArgs, n: int, training: bool = False) -> Any:
     """The SB3 VecEnv of a run: the batched adapter over the core, or for a highway-env id SB3's
     DummyVecEnv of its single envs; the training env (``training``) with ``mirror`` under
     :class:`train.mirror.MirrorVecEnv`; with ``obs_lowpass``, under :class:`train.lowpass.LowPassVecEnv`
-    (which then filters what the policy sees, reflected or not)."""
+    (which then filters what the policy sees, reflected or not); with ``obs_fine``, under
+    :class:`train.fine.FineVecEnv` after that."""
     kwargs = run_env_kwargs(args)
     env = resolve_env(kwargs.pop("scenario"))
     venv: Any
@@ -416,6 +426,10 @@ def run_vec_env(args: TrainArgs, n: int, training: bool = False) -> Any:
         from train.lowpass import LowPassVecEnv
 
         venv = LowPassVecEnv(venv, args.obs_lowpass)
+    if args.obs_fine:
+        from train.fine import FineVecEnv
+
+        venv = FineVecEnv(venv, args.obs_fine)
     return venv
 
 

@@ -33,7 +33,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 from agv_env import OBS_FIELDS, OBS_INDEX
 from train.checkpoints import PicklableWrapper
 
-__all__ = ["LowPass", "LowPassVecEnv", "validate_lowpass"]
+__all__ = ["AppendedFieldsVecEnv", "LowPass", "LowPassVecEnv", "validate_lowpass"]
 
 
 def validate_lowpass(spec: Any) -> dict[str, float]:
@@ -92,6 +92,10 @@ class LowPass:
             self.memory = np.where(restart, x, self._advance(self.memory, x))
         return np.concatenate([obs, self.memory.astype(np.float32)], axis=1)
 
+    def bounds(self, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The filtered fields' bounds, given the observation's: each field's own."""
+        return low[self.index], high[self.index]
+
     def _advance(self, memory: np.ndarray, x: np.ndarray) -> np.ndarray:
         return self.decay * memory + (1.0 - self.decay) * x
 
@@ -113,7 +117,38 @@ def _control_frequency(venv: Any) -> float:
     return float(config["control_frequency"])
 
 
-class LowPassVecEnv(PicklableWrapper, VecEnvWrapper):  # type: ignore[misc]
+class AppendedFieldsVecEnv(PicklableWrapper, VecEnvWrapper):  # type: ignore[misc]
+    """An SB3 ``VecEnvWrapper`` that appends fields computed from each observation
+    (``terminal_observation`` too) by the object :meth:`appender` returns: a :class:`LowPass` or
+    a :class:`train.fine.Fine`, called on a batch with its episode starts, with ``peek`` for an
+    ended episode's last observation and ``bounds`` for the appended fields' range.
+
+    :param venv: the SB3 VecEnv (``agv_env.sb3.TrackingVecEnv`` or a DummyVecEnv of the ids)
+    """
+
+    def __init__(self, venv: Any) -> None:
+        space = venv.observation_space
+        low, high = self.appender().bounds(space.low, space.high)
+        super().__init__(venv, observation_space=spaces.Box(np.concatenate([space.low, low]),
+                                                            np.concatenate([space.high, high]), dtype=np.float32))
+
+    def appender(self) -> Any:
+        """The object that computes the appended fields (set before ``__init__`` runs)."""
+        raise NotImplementedError
+
+    def reset(self) -> VecEnvObs:
+        return self.appender()(np.asarray(self.venv.reset()), np.ones(self.num_envs, dtype=bool))
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        fields = self.appender()
+        for i in np.flatnonzero(dones):  # SB3's autoreset: obs[i] begins the next episode
+            if "terminal_observation" in infos[i]:
+                infos[i]["terminal_observation"] = fields.peek(infos[i]["terminal_observation"], int(i))
+        return fields(np.asarray(obs), dones), rewards, dones, infos
+
+
+class LowPassVecEnv(AppendedFieldsVecEnv):
     """An SB3 ``VecEnvWrapper`` that appends the low-pass filtered fields of ``spec`` to every
     observation (``terminal_observation`` too), restarting a sub-env's filters at its reset.
 
@@ -123,17 +158,7 @@ class LowPassVecEnv(PicklableWrapper, VecEnvWrapper):  # type: ignore[misc]
 
     def __init__(self, venv: Any, spec: Mapping[str, float]) -> None:
         self.lowpass = LowPass(spec, _control_frequency(venv))
-        space = venv.observation_space
-        low = np.concatenate([space.low, space.low[self.lowpass.index]])
-        high = np.concatenate([space.high, space.high[self.lowpass.index]])
-        super().__init__(venv, observation_space=spaces.Box(low, high, dtype=np.float32))
+        super().__init__(venv)
 
-    def reset(self) -> VecEnvObs:
-        return self.lowpass(np.asarray(self.venv.reset()), np.ones(self.num_envs, dtype=bool))
-
-    def step_wait(self) -> VecEnvStepReturn:
-        obs, rewards, dones, infos = self.venv.step_wait()
-        for i in np.flatnonzero(dones):  # SB3's autoreset: obs[i] begins the next episode
-            if "terminal_observation" in infos[i]:
-                infos[i]["terminal_observation"] = self.lowpass.peek(infos[i]["terminal_observation"], int(i))
-        return self.lowpass(np.asarray(obs), dones), rewards, dones, infos
+    def appender(self) -> LowPass:
+        return self.lowpass

@@ -38,27 +38,32 @@ class TrainedPolicy:
         :class:`train.lowpass.LowPass`), which :meth:`predict` appends to the raw observation as
         training did; it keeps one filter state per batch row, restarted where ``episode_start``
         is true (every row on the first call and when the batch size changes)
+    :param fine: the run's fine-scale copies of fields (``obs_fine``: a :class:`train.fine.Fine`),
+        appended after the filtered fields as training did
     :param symmetrize: act with the policy made left-right symmetric, (pi(o) + M_a pi(M_o o)) / 2
         with the reflections of :mod:`train.mirror` (the filtered fields reflected with their
-        field): on a symmetric observation (a straight, on the path) it steers exactly 0, so the
+        field, and so the fine copies): on a symmetric observation (a straight, on the path) it steers exactly 0, so the
         steady side offset a learned policy may hold is gone; a core id's policy only
     """
 
     def __init__(self, model: Any, normalization: Any, action_mode: str, lowpass: Any = None,
-                 symmetrize: bool = False) -> None:
+                 symmetrize: bool = False, fine: Any = None) -> None:
         self.model = model
         self.normalization = normalization
         self.action_mode = action_mode
         self.lowpass = lowpass
-        self.reflection: np.ndarray | None = None  # with symmetrize: the observation's signs, filtered fields too
+        self.fine = fine
+        # the observation transforms of the run, in training's order (train/lowpass.py, train/fine.py)
+        self.appended = [f for f in (lowpass, fine) if f is not None]
+        self.reflection: np.ndarray | None = None  # with symmetrize: the observation's signs, appended fields too
         if symmetrize:
             from train.mirror import OBS_MIRROR
 
-            signs = OBS_MIRROR if lowpass is None else np.concatenate([OBS_MIRROR, OBS_MIRROR[lowpass.index]])
+            signs = np.concatenate([OBS_MIRROR, *(OBS_MIRROR[f.index] for f in self.appended)])
             dim = int(model.observation_space.shape[0])
             if dim != len(signs):
                 raise ValueError(f"symmetrize reflects a core id's {len(OBS_MIRROR)} observation fields (and their "
-                                 f"filtered copies: {len(signs)} in all); this policy reads {dim}")
+                                 f"filtered and fine copies: {len(signs)} in all); this policy reads {dim}")
             self.reflection = signs
 
     @property
@@ -68,7 +73,7 @@ class TrainedPolicy:
 
     def normalize(self, observation: np.ndarray, episode_start: np.ndarray | None = None) -> np.ndarray:
         """VecNormalize's own transform of raw observations, after the low-pass filter (if the
-        run has one) is advanced by them.
+        run has one) is advanced by them and the fine copies (if any) are appended.
 
         A policy trained on the core envs' 19 fields reads the first 19 of a longer observation
         (the highway ids' add ``gap`` and ``closing_speed`` after the same 19)."""
@@ -76,15 +81,18 @@ class TrainedPolicy:
 
     def _filtered(self, observation: np.ndarray, episode_start: np.ndarray | None) -> np.ndarray:
         obs = np.asarray(observation, dtype=np.float32)
-        dim = int(self.model.observation_space.shape[0]) - (self.lowpass.size if self.lowpass is not None else 0)
+        dim = int(self.model.observation_space.shape[0]) - sum(f.size for f in self.appended)
         if obs.shape[-1] > dim:
             obs = obs[..., :dim]
         elif obs.shape[-1] < dim:
-            hint = "" if self.lowpass is not None else (" (a run trained with obs_lowpass needs its args.json beside "
-                                                        "model.zip, which says the filter)")
+            hint = "" if self.appended else (" (a run trained with obs_lowpass or obs_fine needs its args.json "
+                                             "beside model.zip, which says the fields it appends)")
             raise ValueError(f"this policy reads {dim} observation fields, got {obs.shape[-1]}{hint}")
-        if self.lowpass is not None:
-            obs = self.lowpass(obs.reshape(-1, dim), episode_start).reshape(*obs.shape[:-1], -1)
+        if self.appended:
+            batch = obs.reshape(-1, dim)
+            for fields in self.appended:
+                batch = fields(batch, episode_start)
+            obs = batch.reshape(*obs.shape[:-1], -1)
         return obs
 
     def _scale(self, obs: np.ndarray) -> np.ndarray:
@@ -103,7 +111,8 @@ class TrainedPolicy:
                                       deterministic=deterministic)
         from train.mirror import ACTION_MIRROR
 
-        # one filter state: the filter is linear, so the reflected observation's filtered fields are the reflected ones
+        # one filter state: the filter is linear and tanh odd, so the reflected observation's appended fields are
+        # the reflected ones
         seen = self._filtered(obs, episode_start)
         batch = seen.reshape(-1, seen.shape[-1])
         act, _ = self.model.predict(self._scale(np.concatenate([batch, batch * self.reflection])),
@@ -212,8 +221,13 @@ def load_policy(path: str | Path, normalized: bool = True, model_file: str = "mo
 
         rate = recorded.get("env_options", {}).get("control_frequency", default_config()["control_frequency"])
         lowpass = LowPass(recorded["obs_lowpass"], float(rate))
+    fine = None
+    if recorded.get("obs_fine"):
+        from train.fine import Fine
+
+        fine = Fine(recorded["obs_fine"])
     symmetric = bool(recorded.get("symmetrize", False)) if symmetrize is None else symmetrize
-    return TrainedPolicy(model, stats, recorded.get("action_mode", default_mode), lowpass, symmetric)
+    return TrainedPolicy(model, stats, recorded.get("action_mode", default_mode), lowpass, symmetric, fine)
 
 
 def _no_rate(_: float) -> float:

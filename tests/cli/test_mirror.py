@@ -9,6 +9,7 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -144,7 +145,7 @@ def test_agv_train_refuses_a_bad_mirror_before_making_a_run(tmp_path: Path, extr
     assert not out.exists() or not any(out.iterdir())
 
 
-def _untrained(tmp: Path, lowpass: dict[str, float] | None) -> Path:
+def _untrained(tmp: Path, lowpass: dict[str, float] | None, fine: dict[str, float] | None = None) -> Path:
     """A SAC model with random weights and observation statistics from random steps, saved as a
     run folder (model.zip, vecnormalize.pkl, args.json): an asymmetric policy, as any network is."""
     import json
@@ -153,10 +154,12 @@ def _untrained(tmp: Path, lowpass: dict[str, float] | None) -> Path:
     from stable_baselines3.common.vec_env import VecNormalize
 
     from agv_env.sb3 import TrackingVecEnv
+    from train.fine import FineVecEnv
     from train.lowpass import LowPassVecEnv
 
-    venv = TrackingVecEnv(4, full_info=False, scenario="circle", horizon=1.0)
-    norm = VecNormalize(LowPassVecEnv(venv, lowpass) if lowpass else venv, norm_reward=False)
+    venv: Any = TrackingVecEnv(4, full_info=False, scenario="circle", horizon=1.0)
+    venv = LowPassVecEnv(venv, lowpass) if lowpass else venv
+    norm = VecNormalize(FineVecEnv(venv, fine) if fine else venv, norm_reward=False)
     norm.seed(0)
     norm.reset()
     rng = np.random.default_rng(0)
@@ -168,7 +171,8 @@ def _untrained(tmp: Path, lowpass: dict[str, float] | None) -> Path:
     model.save(run / "model.zip")
     norm.save(str(run / "vecnormalize.pkl"))
     (run / "args.json").write_text(json.dumps({"algo": "sac", "action_mode": "voltage", "symmetrize": True,
-                                               **({"obs_lowpass": lowpass} if lowpass else {})}))
+                                               **({"obs_lowpass": lowpass} if lowpass else {}),
+                                               **({"obs_fine": fine} if fine else {})}))
     return run
 
 
@@ -183,13 +187,14 @@ def _observations(n: int, seed: int) -> np.ndarray:
     return np.asarray(obs)
 
 
-@pytest.mark.parametrize("lowpass", [None, {"lateral_error": 0.5, "speed_error": 1.0}])
-def test_a_symmetrized_policy_steers_reflected_on_a_reflected_observation(tmp_path: Path,
-                                                                          lowpass: dict[str, float] | None) -> None:
+@pytest.mark.parametrize("lowpass, fine", [(None, None), ({"lateral_error": 0.5, "speed_error": 1.0}, None),
+                                           ({"lateral_error": 0.5}, {"lateral_error": 0.05, "speed_error": 0.5})])
+def test_a_symmetrized_policy_steers_reflected_on_a_reflected_observation(
+        tmp_path: Path, lowpass: dict[str, float] | None, fine: dict[str, float] | None) -> None:
     from train.mirror import ACTION_MIRROR, OBS_MIRROR
     from train.trained import load_policy
 
-    run = _untrained(tmp_path, lowpass)
+    run = _untrained(tmp_path, lowpass, fine)
     obs = _observations(8, 1)
     sym, ref = load_policy(run), load_policy(run)  # args.json says symmetrize
     assert sym.symmetrize and not load_policy(run, symmetrize=False).symmetrize

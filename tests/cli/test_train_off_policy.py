@@ -1,7 +1,8 @@
 """`agv train --algo sac|td3`: the same guarantees as PPO's (tests/cli/test_train.py): a short
 run retrains to the same weights, and a SIGKILLed run resumes with its replay buffer and ends bit
 for bit where the uninterrupted one does. SAC's runs here have the smoothness terms of train/smooth.py
-on and mirrored episodes (train/mirror.py, whose draws a checkpoint carries), TD3's the low-pass
+on, mirrored episodes (train/mirror.py, whose draws a checkpoint carries) and a fine copy of the
+lateral error (train/fine.py), TD3's the low-pass
 filtered observation fields of train/lowpass.py (whose state a checkpoint carries mid-episode), so
 a resume that forgot any of them would differ."""
 
@@ -25,7 +26,7 @@ ALGOS = ("sac", "td3")
 CONFIG = {"total_timesteps": 3200, "n_envs": 4, "batch_size": 64, "horizon": 2.0, "learning_starts": 200,
           "buffer_size": 5000, "net_arch": [32, 32], "checkpoint_every": 400, "eval_every": 1600, "eval_episodes": 2,
           "progress_bar": False}
-EXTRA = {"sac": {"smooth_temporal": 0.1, "smooth_spatial": 0.1, "mirror": 0.5},
+EXTRA = {"sac": {"smooth_temporal": 0.1, "smooth_spatial": 0.1, "mirror": 0.5, "obs_fine": {"lateral_error": 0.1}},
          "td3": {"obs_lowpass": {"lateral_error": 0.3, "speed_error": 1.0}}}
 
 

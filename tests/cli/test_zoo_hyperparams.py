@@ -20,7 +20,7 @@ from train.trained import shipped_config
 ROOT = Path(__file__).resolve().parents[2]
 ALGOS = ("ppo", "sac", "td3")  # each file holds its algorithm's shipped voltage recipe
 # no zoo key: a file that cannot carry them says so
-SMOOTHNESS = ("smooth_temporal", "smooth_spatial", "obs_lowpass", "mirror", "symmetrize")
+SMOOTHNESS = ("smooth_temporal", "smooth_spatial", "obs_lowpass", "obs_fine", "mirror", "symmetrize")
 
 
 def _zoo(args: TrainArgs) -> dict[str, Any]:
