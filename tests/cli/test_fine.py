@@ -4,7 +4,6 @@ same in any rollout."""
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -109,39 +108,7 @@ def test_trained_policy_sees_in_a_rollout_what_training_saw(tmp_path: Path) -> N
     """A short SAC run with a filter and fine copies: ``load_policy`` appends both inside
     ``predict``, so its actions on raw observations are the model's on the training env's
     (wrapped, normalized) observations."""
-    from stable_baselines3.common.vec_env import VecNormalize
+    from tests.cli.test_lowpass import assert_predict_sees_what_training_saw
 
-    from agv_env.sb3 import TrackingVecEnv
-    from train.fine import FineVecEnv
-    from train.learn import TrainArgs, train, validate
-    from train.lowpass import LowPassVecEnv
-    from train.trained import load_policy
-
-    lowpass = {"lateral_error": 0.3}
-    args = TrainArgs(algo="sac", scenario=["circle"], total_timesteps=400, n_envs=2, learning_starts=100,
-                     batch_size=32, net_arch=[16, 16], horizon=1.0, checkpoint_every=400, eval_every=400,
-                     eval_episodes=2, obs_lowpass=lowpass, obs_fine=SPEC, progress_bar=False,
-                     out=str(tmp_path / "runs"))
-    validate(args)
-    run = train(args)
-    policy = load_policy(run)
-    assert policy.model.observation_space.shape == (22,) and policy.fine.fields == tuple(SPEC)
-    bare = tmp_path / "bare"  # the model and statistics without the args.json that names the fields
-    bare.mkdir()
-    for name in ("model.zip", "vecnormalize.pkl"):
-        shutil.copy(run / name, bare / name)
-    with pytest.raises(ValueError, match=r"reads 22 observation fields, got 19 \(a run trained with obs_lowpass"):
-        load_policy(bare).predict(np.zeros((1, 19), np.float32))
-
-    base = TrackingVecEnv(2, full_info=False, scenario="circle", horizon=0.2, params="thesis_perturbed")
-    norm = VecNormalize(FineVecEnv(LowPassVecEnv(base, lowpass), SPEC), training=False, norm_reward=False)
-    norm.obs_rms = policy.normalization.obs_rms
-    norm.seed(1)
-    obs = np.asarray(norm.reset())
-    start = np.ones(2, bool)
-    for _ in range(50):  # 20 steps an episode: two restarts
-        act, _ = policy.predict(np.asarray(norm.get_original_obs())[:, :19], episode_start=start)
-        want, _ = policy.model.predict(obs, deterministic=True)
-        np.testing.assert_allclose(act, want, rtol=1e-5, atol=1e-6)
-        step = norm.step(act)
-        obs, start = np.asarray(step[0]), step[2]
+    policy = assert_predict_sees_what_training_saw(tmp_path, {"lateral_error": 0.3}, SPEC)
+    assert policy.fine.fields == tuple(SPEC) and policy.lowpass.fields == ("lateral_error",)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import shutil
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -88,29 +89,42 @@ def test_trained_policy_sees_in_a_rollout_what_training_saw(tmp_path: Path) -> N
     """A short SAC run with the filter: ``load_policy`` applies the run's filter inside
     ``predict``, so its actions on raw observations are the model's on the training env's
     (wrapped, normalized) observations, episode restarts included."""
+    policy = assert_predict_sees_what_training_saw(tmp_path, SPEC, {})
+    assert policy.lowpass.fields == tuple(SPEC)
+
+
+def assert_predict_sees_what_training_saw(tmp: Path, lowpass: dict[str, float], fine: dict[str, float]) -> Any:
+    """Train a short SAC run with ``obs_lowpass`` and ``obs_fine``, check that ``load_policy``
+    refuses the model without its args.json and that its ``predict`` on raw observations acts as
+    the model does on the training env's wrapped, normalized observations; the loaded policy."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     from agv_env.sb3 import TrackingVecEnv
+    from train.fine import FineVecEnv
     from train.learn import TrainArgs, train, validate
     from train.lowpass import LowPassVecEnv
     from train.trained import load_policy
 
     args = TrainArgs(algo="sac", scenario=["circle"], total_timesteps=400, n_envs=2, learning_starts=100,
                      batch_size=32, net_arch=[16, 16], horizon=1.0, checkpoint_every=400, eval_every=400,
-                     eval_episodes=2, obs_lowpass=SPEC, progress_bar=False, out=str(tmp_path / "runs"))
+                     eval_episodes=2, obs_lowpass=lowpass, obs_fine=fine, progress_bar=False, out=str(tmp / "runs"))
     validate(args)
     run = train(args)
     policy = load_policy(run)
-    assert policy.model.observation_space.shape == (21,) and policy.lowpass.fields == tuple(SPEC)
-    bare = tmp_path / "bare"  # the model and statistics without the args.json that names the filter
+    dim = 19 + len(lowpass) + len(fine)
+    assert policy.model.observation_space.shape == (dim,)
+    bare = tmp / "bare"  # the model and statistics without the args.json that names the appended fields
     bare.mkdir()
     for name in ("model.zip", "vecnormalize.pkl"):
         shutil.copy(run / name, bare / name)
-    with pytest.raises(ValueError, match=r"reads 21 observation fields, got 19 \(a run trained with obs_lowpass"):
+    with pytest.raises(ValueError, match=rf"reads {dim} observation fields, got 19 \(a run trained with obs_lowpass"):
         load_policy(bare).predict(np.zeros((1, 19), np.float32))
 
-    base = TrackingVecEnv(2, full_info=False, scenario="circle", horizon=0.2, params="thesis_perturbed")
-    wrapped = LowPassVecEnv(base, SPEC)
+    wrapped: Any = TrackingVecEnv(2, full_info=False, scenario="circle", horizon=0.2, params="thesis_perturbed")
+    if lowpass:
+        wrapped = LowPassVecEnv(wrapped, lowpass)
+    if fine:
+        wrapped = FineVecEnv(wrapped, fine)
     norm = VecNormalize(wrapped, training=False, norm_reward=False)
     norm.obs_rms = policy.normalization.obs_rms
     wrapped.seed(1)
@@ -122,6 +136,7 @@ def test_trained_policy_sees_in_a_rollout_what_training_saw(tmp_path: Path) -> N
         np.testing.assert_allclose(act, want, rtol=1e-5, atol=1e-6)
         step = norm.step(act)
         obs, start = np.asarray(step[0]), step[2]
+    return policy
 
 
 def test_wrapper_reads_the_control_rate_of_the_env_it_wraps() -> None:
