@@ -22,14 +22,13 @@ observations), so a trained policy sees in the benchmark what it saw in training
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from agv_env import OBS_FIELDS, OBS_INDEX
-from train.lowpass import AppendedFieldsVecEnv
+from agv_env import OBS_INDEX
+from train.lowpass import AppendedFieldsVecEnv, validate_field_spec
 
 __all__ = ["Fine", "FineVecEnv", "validate_fine"]
 
@@ -40,16 +39,7 @@ def validate_fine(spec: Any) -> dict[str, float]:
 
     :raises ValueError: naming the bad key or value and the valid choices
     """
-    if not isinstance(spec, Mapping):
-        raise ValueError(f"obs_fine must be a JSON object {{observation field: scale in its unit}}, got {spec!r}")
-    out: dict[str, float] = {}
-    for name, scale in spec.items():
-        if name not in OBS_INDEX:
-            raise ValueError(f"obs_fine: unknown observation field {name!r}; valid choices: {', '.join(OBS_FIELDS)}")
-        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and scale > 0.0):
-            raise ValueError(f"obs_fine[{name!r}] must be a finite scale > 0 in the field's unit, got {scale!r}")
-        out[name] = float(scale)
-    return out
+    return validate_field_spec(spec, "obs_fine", "scale in its unit", "a finite scale > 0 in the field's unit")
 
 
 class Fine:

@@ -33,7 +33,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 from agv_env import OBS_FIELDS, OBS_INDEX
 from train.checkpoints import PicklableWrapper
 
-__all__ = ["AppendedFieldsVecEnv", "LowPass", "LowPassVecEnv", "validate_lowpass"]
+__all__ = ["AppendedFieldsVecEnv", "LowPass", "LowPassVecEnv", "validate_field_spec", "validate_lowpass"]
 
 
 def validate_lowpass(spec: Any) -> dict[str, float]:
@@ -42,15 +42,27 @@ def validate_lowpass(spec: Any) -> dict[str, float]:
 
     :raises ValueError: naming the bad key or value and the valid choices
     """
+    return validate_field_spec(spec, "obs_lowpass", "time constant [s]", "a finite time constant > 0 [s]")
+
+
+def validate_field_spec(spec: Any, option: str, value: str, requirement: str) -> dict[str, float]:
+    """``spec`` of the ``agv train`` option ``option`` as ``{observation field: value}``, checked:
+    a field of ``agv_env.OBS_FIELDS`` at most once, each value a finite number > 0 (the fields
+    appended by :class:`AppendedFieldsVecEnv`: ``obs_lowpass``, ``obs_fine``).
+
+    :param value: what a value is, for the error (``"time constant [s]"``)
+    :param requirement: what a value must be, for the error (``"a finite time constant > 0 [s]"``)
+    :raises ValueError: naming the bad key or value and the valid choices
+    """
     if not isinstance(spec, Mapping):
-        raise ValueError(f"obs_lowpass must be a JSON object {{observation field: time constant [s]}}, got {spec!r}")
+        raise ValueError(f"{option} must be a JSON object {{observation field: {value}}}, got {spec!r}")
     out: dict[str, float] = {}
-    for name, tau in spec.items():
+    for name, x in spec.items():
         if name not in OBS_INDEX:
-            raise ValueError(f"obs_lowpass: unknown observation field {name!r}; valid choices: {', '.join(OBS_FIELDS)}")
-        if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not (math.isfinite(tau) and tau > 0.0):
-            raise ValueError(f"obs_lowpass[{name!r}] must be a finite time constant > 0 [s], got {tau!r}")
-        out[name] = float(tau)
+            raise ValueError(f"{option}: unknown observation field {name!r}; valid choices: {', '.join(OBS_FIELDS)}")
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not (math.isfinite(x) and x > 0.0):
+            raise ValueError(f"{option}[{name!r}] must be {requirement}, got {x!r}")
+        out[name] = float(x)
     return out
 
 
