@@ -90,6 +90,12 @@ def rollout(policy: Predictor, seeds: Sequence[int], fields: Sequence[str] = TRA
         env.close()
         raise ValueError(f"the policy acts in action_mode {mode!r} but the env's is {config['action_mode']!r}; "
                          "build it for the env's mode (e.g. Controller.for_env(env))")
+    rate = getattr(policy, "env_frequency", None)
+    if rate is not None and rate != config["control_frequency"]:
+        env.close()
+        raise ValueError(f"the policy is built to step an env at {rate:g} Hz but the env's control_frequency is "
+                         f"{config['control_frequency']:g} Hz; build it for the env's rate (e.g. "
+                         f"train.load_policy(path, env_frequency={config['control_frequency']:g}))")
     obs, info = env.reset(seed=[int(s) for s in seeds])
     steps = max(1, round(config["horizon"] * config["control_frequency"]))
     out = {k: np.zeros((steps + 1, n)) for k in fields}

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import pickle
 import shutil
 from collections.abc import Iterator
@@ -20,7 +21,7 @@ from agv_env.files import atomic_path
 from agv_env.validation import choice
 
 __all__ = ["ALGORITHMS", "INFERENCE_THREADS", "POLICIES_DIR", "SHIPPED_ALGOS", "SHIPPED_FILES", "TrainedPolicy",
-           "default_policy_modes", "export_policy", "inference_threads", "load_default_policies",
+           "default_policy_modes", "export_policy", "hold_steps", "inference_threads", "load_default_policies",
            "load_default_policy", "load_policy", "policy_dir", "run_args", "saved_algorithm", "shipped_config",
            "shipped_seeds", "strip_optimizer_state", "training_scenarios"]
 
@@ -44,10 +45,28 @@ class TrainedPolicy:
         with the reflections of :mod:`train.mirror` (the filtered fields reflected with their
         field, and so the fine copies): on a symmetric observation (a straight, on the path) it steers exactly 0, so the
         steady side offset a learned policy may hold is gone; a core id's policy only
+    :param control_frequency: the policy rate it was trained at (the training env's
+        ``control_frequency``) [Hz]; None: the env default
+    :param env_frequency: the ``control_frequency`` of the env it will step [Hz], a whole multiple
+        of ``control_frequency``; None: the same. At k times the rate :meth:`predict` decides on
+        every k-th observation of each row (the first of an episode included) and holds that
+        action for the k - 1 calls between, so the env receives what the training env applied (a
+        zero-order hold of k env steps) and the filtered fields advance only on the observations
+        training saw. :func:`agv_env.evaluation.rollout` refuses a policy built for another rate.
     """
 
     def __init__(self, model: Any, normalization: Any, action_mode: str, lowpass: Any = None,
-                 symmetrize: bool = False, fine: Any = None) -> None:
+                 symmetrize: bool = False, fine: Any = None, control_frequency: float | None = None,
+                 env_frequency: float | None = None) -> None:
+        from agv_env import default_config
+
+        self.control_frequency = float(default_config()["control_frequency"] if control_frequency is None
+                                       else control_frequency)
+        self.env_frequency = self.control_frequency if env_frequency is None else float(env_frequency)
+        #: env steps per decision
+        self.hold = hold_steps(self.control_frequency, self.env_frequency)
+        self._held: np.ndarray | None = None  # (n, 2) the actions held, one row per batch row
+        self._age: np.ndarray | None = None  # (n,) env steps since each row's last decision
         self.model = model
         self.normalization = normalization
         self.action_mode = action_mode
@@ -102,10 +121,37 @@ class TrainedPolicy:
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         """Actions for single ``(19,)`` or batched ``(n, 19)`` raw observations (longer ones: see
         :meth:`normalize`); with ``symmetrize``, the mean of the policy's action and the reflected
-        action on the reflected observation, both drawn as ``deterministic`` says."""
+        action on the reflected observation, both drawn as ``deterministic`` says; in an env
+        faster than the policy rate, held between decisions (``env_frequency``)."""
         obs = np.asarray(observation)
         if not np.all(np.isfinite(obs)):
             raise ValueError("observation contains non-finite values")
+        if self.hold == 1:
+            return self._decide(obs, state, episode_start, deterministic)
+        batch = obs.reshape(-1, obs.shape[-1])
+        n = len(batch)
+        if self._age is None or len(self._age) != n:  # a new batch: every row begins
+            start, age = np.ones(n, dtype=bool), np.zeros(n, dtype=np.int64)
+        else:
+            start = np.zeros(n, dtype=bool) if episode_start is None else np.asarray(episode_start, bool).reshape(n)
+            age = np.where(start, 0, self._age)
+        due = age % self.hold == 0
+        if due.any():
+            memory = [getattr(f, "memory", None) for f in self.appended]
+            memory = [None if m is None or len(m) != n else m.copy() for m in memory]
+            act, _ = self._decide(batch, state, start, deterministic)
+            if not due.all() and self._held is not None:  # rows that hold: their action, their filters as they were
+                act = np.where(due[:, None], act, self._held)
+                for f, m in zip(self.appended, memory):
+                    if m is not None:
+                        f.memory = np.where(due[:, None], f.memory, m)
+            self._held = np.array(act)
+        self._age = age + 1
+        out = np.array(self._held)  # never None here: a new batch decides every row
+        return (out[0] if obs.ndim == 1 else out), state
+
+    def _decide(self, obs: np.ndarray, state: Any, episode_start: np.ndarray | None,
+                deterministic: bool) -> tuple[np.ndarray, Any]:
         if self.reflection is None:
             return self.model.predict(self.normalize(obs, episode_start), state=state, episode_start=episode_start,
                                       deterministic=deterministic)
@@ -179,7 +225,8 @@ def saved_algorithm(model_path: Path) -> str:
 
 
 def load_policy(path: str | Path, normalized: bool = True, model_file: str = "model.zip",
-                default_mode: str = "voltage", symmetrize: bool | None = None) -> TrainedPolicy:
+                default_mode: str = "voltage", symmetrize: bool | None = None,
+                env_frequency: float | None = None) -> TrainedPolicy:
     """A :class:`TrainedPolicy` from a run folder (its final ``model.zip`` and
     ``vecnormalize.pkl``) or from a folder holding those two files; the algorithm (PPO, SAC, TD3,
     ...) is the one the model was saved by. Loads on CPU, no network. Loading a model zip
@@ -192,7 +239,10 @@ def load_policy(path: str | Path, normalized: bool = True, model_file: str = "mo
     :param default_mode: the action mode when the folder has no ``args.json`` that says it
     :param symmetrize: act symmetrized left for right (:class:`TrainedPolicy`); None: as the
         run's ``args.json`` says (``symmetrize``, off if it does not say)
-    :raises ValueError: no model, or ``normalized`` and no ``vecnormalize.pkl``
+    :param env_frequency: the ``control_frequency`` of the env it will step [Hz] (:class:`TrainedPolicy`);
+        None: the rate it was trained at, as the run's ``args.json`` says (the env default if it does not say)
+    :raises ValueError: no model, ``normalized`` and no ``vecnormalize.pkl``, or an ``env_frequency``
+        that is not a whole multiple of the training rate
     """
     import stable_baselines3
 
@@ -227,7 +277,31 @@ def load_policy(path: str | Path, normalized: bool = True, model_file: str = "mo
 
         fine = Fine(recorded["obs_fine"])
     symmetric = bool(recorded.get("symmetrize", False)) if symmetrize is None else symmetrize
-    return TrainedPolicy(model, stats, recorded.get("action_mode", default_mode), lowpass, symmetric, fine)
+    rate = recorded.get("env_options", {}).get("control_frequency")
+    return TrainedPolicy(model, stats, recorded.get("action_mode", default_mode), lowpass, symmetric, fine,
+                         control_frequency=None if rate is None else float(rate), env_frequency=env_frequency)
+
+
+def hold_steps(policy_rate: float, env_rate: float) -> int:
+    """Env steps per decision of a policy trained at ``policy_rate`` in an env stepping at
+    ``env_rate`` [Hz]: their ratio, which must be a whole number >= 1.
+
+    >>> hold_steps(25.0, 100.0)
+    4
+    >>> hold_steps(25.0, 60.0)
+    Traceback (most recent call last):
+    ValueError: env_frequency 60.0 Hz is not a whole multiple of the policy's rate 25.0 Hz; valid: 25, 50, 75, ... Hz
+    """
+    for name, rate in (("control_frequency", policy_rate), ("env_frequency", env_rate)):
+        if isinstance(rate, bool) or not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0.0):
+            raise ValueError(f"{name} must be a finite rate > 0 [Hz], got {rate!r}")
+    ratio = env_rate / policy_rate
+    k = round(ratio)
+    if k < 1 or abs(ratio - k) > 1e-9 * ratio:
+        valid = ", ".join(f"{j * policy_rate:g}" for j in (1, 2, 3))
+        raise ValueError(f"env_frequency {env_rate} Hz is not a whole multiple of the policy's rate {policy_rate} Hz; "
+                         f"valid: {valid}, ... Hz")
+    return int(k)
 
 
 def _no_rate(_: float) -> float:
