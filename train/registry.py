@@ -131,7 +131,7 @@ def _env_rate() -> float:
     """The policy rate of the envs that ``agv bench`` and ``agv play`` step [Hz] (the default)."""
     from agv_env import default_config
 
-    return float(default_config()["control_frequency"])
+    return float(default_config()["control_frequency"])  # the shipped policies' default too (load_default_policy)
 
 
 def load_saved(name: str, path: str | Path, mode: str) -> Any:

@@ -363,7 +363,8 @@ def _check_shipped(algo: str, action_mode: str) -> tuple[int, ...]:
     return seeds
 
 
-def load_default_policy(action_mode: str = "voltage", algo: str = "ppo", seed: int = 0) -> TrainedPolicy:
+def load_default_policy(action_mode: str = "voltage", algo: str = "ppo", seed: int = 0,
+                        env_frequency: float | None = None) -> TrainedPolicy:
     """One shipped policy: training seed ``seed`` of ``algo``'s recipe in ``action_mode`` (trained
     by ``agv train``; its command, wall time, machine and learning curve lie beside it in
     ``train/policies/<algo>/<mode>/s<seed>/``), as a predictor with the controllers' ``predict``.
@@ -372,17 +373,29 @@ def load_default_policy(action_mode: str = "voltage", algo: str = "ppo", seed: i
     :param action_mode: ``"voltage"`` or ``"setpoint"``
     :param algo: ``"ppo"``, ``"sac"`` or ``"td3"``
     :param seed: a training seed of :func:`shipped_seeds`
+    :param env_frequency: the ``control_frequency`` of the env it will step [Hz]; None: the env
+        default, whatever rate the recipe trained at (:class:`TrainedPolicy`)
     """
     seeds = _check_shipped(algo, action_mode)
     if seed not in seeds:
         raise ValueError(f"no {algo} {action_mode} policy of training seed {seed!r}; shipped seeds: "
                          f"{', '.join(map(str, seeds))}")
-    return load_policy(policy_dir(algo, action_mode, seed))
+    return load_policy(policy_dir(algo, action_mode, seed), env_frequency=_default_rate(env_frequency))
 
 
-def load_default_policies(action_mode: str = "voltage", algo: str = "ppo") -> dict[int, TrainedPolicy]:
-    """Every shipped training seed of ``algo``'s recipe in ``action_mode``: {seed: predictor}."""
-    return {seed: load_policy(policy_dir(algo, action_mode, seed)) for seed in _check_shipped(algo, action_mode)}
+def load_default_policies(action_mode: str = "voltage", algo: str = "ppo",
+                          env_frequency: float | None = None) -> dict[int, TrainedPolicy]:
+    """Every shipped training seed of ``algo``'s recipe in ``action_mode``: {seed: predictor}
+    (``env_frequency`` as in :func:`load_default_policy`)."""
+    rate = _default_rate(env_frequency)
+    return {seed: load_policy(policy_dir(algo, action_mode, seed), env_frequency=rate)
+            for seed in _check_shipped(algo, action_mode)}
+
+
+def _default_rate(env_frequency: float | None) -> float:
+    from agv_env import default_config
+
+    return float(default_config()["control_frequency"]) if env_frequency is None else env_frequency
 
 
 def training_scenarios(policy_folder: str | Path) -> tuple[str, ...]:

@@ -141,3 +141,18 @@ def test_load_policy_reads_the_training_rate_and_the_bench_holds_to_its_own(tmp_
     # a run that does not record a rate was trained at the default
     (folder / "args.json").write_text(json.dumps({"algo": "sac", "action_mode": "voltage", "obs_lowpass": SPEC}))
     assert load_saved("plain", folder, "voltage").hold == 1
+
+
+def test_shipped_policies_load_for_the_default_env_rate(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A recipe shipped at 25 Hz loads held for the default 100 Hz envs, one seed or all."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    import train.trained as trained
+
+    (tmp_path / "sac" / "voltage").mkdir(parents=True)
+    folder = _saved(tmp_path, 25.0).rename(tmp_path / "sac" / "voltage" / "s0")
+    VecNormalize(_model(25.0).get_env(), norm_reward=False).save(str(folder / "vecnormalize.pkl"))
+    monkeypatch.setattr(trained, "POLICIES_DIR", tmp_path)
+    assert trained.load_default_policy("voltage", algo="sac", seed=0).hold == 4
+    assert trained.load_default_policy("voltage", algo="sac", seed=0, env_frequency=25.0).hold == 1
+    assert {s: p.hold for s, p in trained.load_default_policies("voltage", algo="sac").items()} == {0: 4}
