@@ -585,3 +585,14 @@ def test_sigint_at_any_moment_resumes_to_the_requested_timesteps(tmp_path: Path,
     assert json.loads((run / "latest.json").read_text())["num_timesteps"] == 8192
     assert PPO.load(run / "model.zip", device="cpu").num_timesteps == 8192
     _assert_same(_final_state(run), uninterrupted)  # the interrupted rollout repeated exactly
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "train" / "configs").glob("*.json")), ids=lambda p: p.name)
+def test_every_config_of_the_repo_is_a_recipe_agv_train_accepts(path: Path) -> None:
+    """Each file of ``train/configs/`` parses as ``agv train --config FILE`` and validates, its env
+    options included (shipped or not, a recipe in the repo is one a user can run)."""
+    from train.cli import build_parser
+    from train.learn import args_from_namespace
+
+    args = args_from_namespace(build_parser().parse_args(["train", "--config", str(path)]))
+    assert args.total_timesteps > 0 and "random_road" in args.scenario
