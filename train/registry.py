@@ -127,18 +127,11 @@ def entry_point_controllers() -> dict[str, Any]:
     return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
 
 
-def _env_rate() -> float:
-    """The policy rate of the envs that ``agv bench`` and ``agv play`` step [Hz] (the default)."""
-    from agv_env import default_config
-
-    return float(default_config()["control_frequency"])  # the shipped policies' default too (load_default_policy)
-
-
 def load_saved(name: str, path: str | Path, mode: str) -> Any:
     """A saved stable-baselines3 model of any algorithm (a run folder or its ``.zip``) as a
     predictor, with its ``vecnormalize.pkl`` if there is one beside it, for envs at the default
     ``control_frequency`` (a policy trained at a whole fraction of it holds its actions)."""
-    from train.trained import load_policy
+    from train.trained import DEFAULT_CONTROL_FREQUENCY, load_policy
 
     folder = Path(path)
     if folder.suffix == ".zip":
@@ -149,7 +142,7 @@ def load_saved(name: str, path: str | Path, mode: str) -> Any:
         raise ValueError(f"policy {name!r}: no {zip_name} in {str(folder)!r}")
     try:
         policy = load_policy(folder, normalized=(folder / "vecnormalize.pkl").is_file(), model_file=zip_name,
-                             default_mode=mode, env_frequency=_env_rate())
+                             default_mode=mode, env_frequency=DEFAULT_CONTROL_FREQUENCY)
     except ValueError as exc:
         raise ValueError(f"policy {name!r}: {exc}") from exc
     if policy.action_mode != mode:
@@ -199,10 +192,10 @@ def learned_policies(name: str, mode: str, ppo: str | None = None) -> list[tuple
     """(training seed, predictor) of every shipped seed of the learned algorithm ``name`` in
     ``mode``, by seed; for ``ppo`` with ``ppo`` given, the one run in that folder (its seed from
     its ``args.json``)."""
-    from train.trained import load_default_policies, load_policy
+    from train.trained import DEFAULT_CONTROL_FREQUENCY, load_default_policies, load_policy
 
     if name == "ppo" and ppo:
-        policy = load_policy(ppo, env_frequency=_env_rate())
+        policy = load_policy(ppo, env_frequency=DEFAULT_CONTROL_FREQUENCY)
         if policy.action_mode != mode:
             raise ValueError(f"the PPO policy was trained for action_mode {policy.action_mode!r}, not {mode!r}")
         return [(learned_seeds(name, mode, ppo)[0], policy)]

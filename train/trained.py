@@ -17,13 +17,15 @@ from typing import Any
 
 import numpy as np
 
+from agv_env.config import default_config
 from agv_env.files import atomic_path
 from agv_env.validation import choice
 
-__all__ = ["ALGORITHMS", "INFERENCE_THREADS", "POLICIES_DIR", "SHIPPED_ALGOS", "SHIPPED_FILES", "TrainedPolicy",
-           "default_policy_modes", "export_policy", "hold_steps", "inference_threads", "load_default_policies",
-           "load_default_policy", "load_policy", "policy_dir", "run_args", "saved_algorithm", "shipped_config",
-           "shipped_seeds", "strip_optimizer_state", "training_scenarios"]
+__all__ = ["ALGORITHMS", "DEFAULT_CONTROL_FREQUENCY", "INFERENCE_THREADS", "POLICIES_DIR", "SHIPPED_ALGOS",
+           "SHIPPED_FILES", "TrainedPolicy", "default_policy_modes", "export_policy", "hold_steps",
+           "inference_threads", "load_default_policies", "load_default_policy", "load_policy", "policy_dir",
+           "run_args", "saved_algorithm", "shipped_config", "shipped_seeds", "strip_optimizer_state",
+           "training_scenarios"]
 
 
 class TrainedPolicy:
@@ -58,10 +60,7 @@ class TrainedPolicy:
     def __init__(self, model: Any, normalization: Any, action_mode: str, lowpass: Any = None,
                  symmetrize: bool = False, fine: Any = None, control_frequency: float | None = None,
                  env_frequency: float | None = None) -> None:
-        from agv_env import default_config
-
-        self.control_frequency = float(default_config()["control_frequency"] if control_frequency is None
-                                       else control_frequency)
+        self.control_frequency = DEFAULT_CONTROL_FREQUENCY if control_frequency is None else float(control_frequency)
         self.env_frequency = self.control_frequency if env_frequency is None else float(env_frequency)
         #: env steps per decision
         self.hold = hold_steps(self.control_frequency, self.env_frequency)
@@ -136,16 +135,15 @@ class TrainedPolicy:
             start = np.zeros(n, dtype=bool) if episode_start is None else np.asarray(episode_start, bool).reshape(n)
             age = np.where(start, 0, self._age)
         due = age % self.hold == 0
-        if due.any():
-            memory = [getattr(f, "memory", None) for f in self.appended]
-            memory = [None if m is None or len(m) != n else m.copy() for m in memory]
+        if due.all():
+            self._held = np.array(self._decide(batch, state, start, deterministic)[0])
+        elif due.any() and self._held is not None:  # rows that hold keep their action and their filters' state
+            memory = [getattr(f, "memory", None) for f in self.appended]  # the low-pass filters' (n, k) state
             act, _ = self._decide(batch, state, start, deterministic)
-            if not due.all() and self._held is not None:  # rows that hold: their action, their filters as they were
-                act = np.where(due[:, None], act, self._held)
-                for f, m in zip(self.appended, memory):
-                    if m is not None:
-                        f.memory = np.where(due[:, None], f.memory, m)
-            self._held = np.array(act)
+            for f, m in zip(self.appended, memory):
+                if m is not None:
+                    f.memory = np.where(due[:, None], f.memory, m)
+            self._held = np.where(due[:, None], act, self._held)
         self._age = age + 1
         out = np.array(self._held)  # never None here: a new batch decides every row
         return (out[0] if obs.ndim == 1 else out), state
@@ -167,6 +165,9 @@ class TrainedPolicy:
         out = ((act[:n] + act[n:] * ACTION_MIRROR) / 2).astype(act.dtype)
         return (out[0] if obs.ndim == 1 else out), state
 
+
+#: the envs' default policy rate [Hz]: what ``agv bench`` and ``agv play`` step, and what the shipped policies load for
+DEFAULT_CONTROL_FREQUENCY = float(default_config()["control_frequency"])
 
 #: torch's intra-op threads while ``agv bench`` runs its policies (:func:`inference_threads`)
 INFERENCE_THREADS = 1
@@ -264,22 +265,20 @@ def load_policy(path: str | Path, normalized: bool = True, model_file: str = "mo
         with open(stats_path, "rb") as fh:
             stats = pickle.load(fh)  # VecNormalize pickles itself without its venv
     recorded = run_args(folder)
+    rate = float(recorded.get("env_options", {}).get("control_frequency", DEFAULT_CONTROL_FREQUENCY))
     lowpass = None
     if recorded.get("obs_lowpass"):
-        from agv_env import default_config
         from train.lowpass import LowPass
 
-        rate = recorded.get("env_options", {}).get("control_frequency", default_config()["control_frequency"])
-        lowpass = LowPass(recorded["obs_lowpass"], float(rate))
+        lowpass = LowPass(recorded["obs_lowpass"], rate)
     fine = None
     if recorded.get("obs_fine"):
         from train.fine import Fine
 
         fine = Fine(recorded["obs_fine"])
     symmetric = bool(recorded.get("symmetrize", False)) if symmetrize is None else symmetrize
-    rate = recorded.get("env_options", {}).get("control_frequency")
     return TrainedPolicy(model, stats, recorded.get("action_mode", default_mode), lowpass, symmetric, fine,
-                         control_frequency=None if rate is None else float(rate), env_frequency=env_frequency)
+                         control_frequency=rate, env_frequency=env_frequency)
 
 
 def hold_steps(policy_rate: float, env_rate: float) -> int:
@@ -393,9 +392,7 @@ def load_default_policies(action_mode: str = "voltage", algo: str = "ppo",
 
 
 def _default_rate(env_frequency: float | None) -> float:
-    from agv_env import default_config
-
-    return float(default_config()["control_frequency"]) if env_frequency is None else env_frequency
+    return DEFAULT_CONTROL_FREQUENCY if env_frequency is None else env_frequency
 
 
 def training_scenarios(policy_folder: str | Path) -> tuple[str, ...]:
