@@ -456,13 +456,20 @@ def test_each_shipped_policy_is_the_recipe_its_command_names_in_the_repo(monkeyp
 def test_default_policy_loads_offline_and_predicts_like_sb3(algo: str, mode: str, seed: int) -> None:
     import pickle
 
+    from agv_env import default_config
     from agv_env.sb3 import TrackingVecEnv
     from train.learn import algorithm_class
     from train.trained import load_default_policy, policy_dir
 
-    policy = load_default_policy(action_mode=mode, algo=algo, seed=seed)
-    assert policy.action_mode == mode
     folder = policy_dir(algo, mode, seed)
+    recorded = json.loads((folder / "args.json").read_text())
+    # the recipe's policy rate: compared step for step in an env of that rate; for the default
+    # env it holds each action for the whole multiple of steps between decisions
+    default_rate = default_config()["control_frequency"]
+    rate = recorded.get("env_options", {}).get("control_frequency", default_rate)
+    assert load_default_policy(action_mode=mode, algo=algo, seed=seed).hold == round(default_rate / rate)
+    policy = load_default_policy(action_mode=mode, algo=algo, seed=seed, env_frequency=rate)
+    assert policy.action_mode == mode and policy.hold == 1
     record = json.loads((folder / "training.json").read_text())
     assert record["command"].split()[:2] in (["agv", "train"], ["agv", "sweep"]) and record["seed"] == seed
     assert "random_road" in record["args"]["scenario"] and len(record["args"]["scenario"]) > 1
@@ -474,16 +481,14 @@ def test_default_policy_loads_offline_and_predicts_like_sb3(algo: str, mode: str
     with open(folder / "vecnormalize.pkl", "rb") as fh:
         stats = pickle.load(fh)
     # what the run's args.json asks for, rebuilt here: its observation filter and its symmetrization
-    recorded = json.loads((folder / "args.json").read_text())
     lowpass = None
     if recorded.get("obs_lowpass"):
-        from agv_env import default_config
         from train.lowpass import LowPass
 
-        rate = recorded.get("env_options", {}).get("control_frequency", default_config()["control_frequency"])
         lowpass = LowPass(recorded["obs_lowpass"], rate)
     assert policy.symmetrize == bool(recorded.get("symmetrize", False))
-    venv = TrackingVecEnv(6, scenario=["random_road", "circle"], action_mode=mode, randomize=True)
+    venv = TrackingVecEnv(6, scenario=["random_road", "circle"], action_mode=mode, randomize=True,
+                          control_frequency=rate)
     venv.seed(3)
     obs = venv.reset()
     start = np.ones(6, dtype=bool)

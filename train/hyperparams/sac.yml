@@ -1,6 +1,7 @@
 # rl-baselines3-zoo hyperparameters of SAC for the agv_env ids: those of the shipped voltage recipe
-# (train/configs/sac_symmetric_voltage.json, see docs/training.md), its env under agv_env/Tracking-v0
-# and its hyperparameters alone on agv_env/RandomRoad-v0. tests/cli/test_zoo_hyperparams.py checks
+# (train/configs/sac_25hz_voltage.json, see docs/training.md), its env under agv_env/Tracking-v0
+# and its hyperparameters alone on agv_env/RandomRoad-v0, both at the recipe's 25 Hz policy rate
+# (control_frequency; gamma 0.96 is a 1 s horizon at that rate). tests/cli/test_zoo_hyperparams.py checks
 # them against the config. Three of the recipe's fields have no zoo key, so a zoo run trains and acts
 # without them: smooth_temporal: 0.2 (a term on SAC's actor, train/smooth.py), obs_lowpass (the
 # lateral error low-pass filtered at 2 s and appended to the observation, train/lowpass.py) and
@@ -21,11 +22,12 @@ agv_env/RandomRoad-v0: &agv-defaults
   train_freq: 1
   gradient_steps: 1
   tau: 0.005
-  gamma: 0.99
+  gamma: 0.96
   ent_coef: 'auto'
   policy_kwargs: "dict(net_arch=[256, 256])"
   env_kwargs:
     randomize: true
+    control_frequency: 25.0
 
 agv_env/Tracking-v0:
   <<: *agv-defaults
@@ -52,3 +54,5 @@ agv_env/Tracking-v0:
     initial_noise: {lateral: 1.0, heading: 0.4, speed: 2.0}
     reward_shapes: {lateral: absolute, speed: absolute}
     reward_scales: {lateral: 1.0, speed: 2.0}
+    control_frequency: 25.0
+    reward_weights: {rate: 0.025}
