@@ -13,9 +13,10 @@ VecNormalize. Target: ours >= 1.2x Pendulum's env-steps/s (the env is never the 
 SAC and TD3 run the settings of their shipped voltage recipes (the configs that
 ``train.trained.shipped_config`` names), read as ``agv train`` reads them (sub-envs, network,
 batch, gradient steps and training frequency, action noise, and the smoothness terms of
-train/smooth.py where the config sets them; only ``learning_starts`` is 1,000 and the buffer
-100k here) for ``--off-policy-steps`` env steps after the warm-up on both
-envs, so the ratio says what the env costs beside the updates, which dominate.
+train/smooth.py where the config sets them, and our env at the config's policy rate,
+``env_options.control_frequency``; only ``learning_starts`` is 1,000 and the buffer 100k here)
+for ``--off-policy-steps`` env steps after the warm-up on both envs, so the ratio says what the
+env costs beside the updates, which dominate.
 """
 
 from __future__ import annotations
@@ -109,10 +110,18 @@ def smoothness(args: Any) -> tuple[float, float, float] | None:
     return terms if terms[0] or terms[1] else None
 
 
+def policy_rate(args: Any) -> float:
+    """The run's policy rate [Hz]: its env_options' ``control_frequency``, else the env default."""
+    from agv_env import default_config
+
+    return float(args.env_options.get("control_frequency", default_config()["control_frequency"]))
+
+
 def settings(args: Any) -> dict[str, Any]:
     """What sets an off-policy run's update cost: recorded with its figures."""
     return {"n_envs": args.n_envs, "net_arch": list(args.net_arch), "batch_size": args.batch_size,
-            "train_freq": args.train_freq, "gradient_steps": args.gradient_steps}
+            "train_freq": args.train_freq, "gradient_steps": args.gradient_steps,
+            "control_frequency": policy_rate(args)}
 
 
 def measure_off_policy(args: Any, make_env: Any, steps: int) -> dict[str, Any]:
@@ -151,7 +160,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--batch-size", type=int, default=2048)
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--rollouts", type=int, default=3)
-    p.add_argument("--off-policy-steps", type=int, default=4000, help="SAC and TD3 env steps timed (0: skip)")
+    p.add_argument("--off-policy-steps", type=int, default=24000,
+                   help="SAC and TD3 env steps timed (0: skip; 4,000 spread 559-744/s for SAC in one day)")
     p.add_argument("--out", default="benchmarks/results")
     args = p.parse_args(argv)
     import gymnasium as gym
@@ -168,8 +178,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.off_policy_steps > 0:
         for algo in ("sac", "td3"):
             run = shipped_args(algo)
-            a = measure_off_policy(run, lambda n: TrackingVecEnv(n, full_info=False, scenario="random_road",
-                                                                 randomize=True), args.off_policy_steps)
+            rate = policy_rate(run)  # a step of our env is one decision at the recipe's rate
+            a = measure_off_policy(run, lambda n, hz=rate: TrackingVecEnv(n, full_info=False, scenario="random_road",
+                                                                          randomize=True, control_frequency=hz),
+                                   args.off_policy_steps)
             b = measure_off_policy(run, lambda n: make_vec_env(lambda: gym.make("Pendulum-v1"), n_envs=n, seed=0),
                                    args.off_policy_steps)
             result["off_policy"][algo] = {"agv_env": a, "pendulum": b, "smoothness": smoothness(run),
@@ -205,7 +217,8 @@ def render_table(result: dict[str, Any]) -> str:
             terms, c = r.get("smoothness"), r.get("settings")  # settings: absent from results before f6771cc
             notes = [] if not c else [f"{c['n_envs']} sub-envs, {'x'.join(map(str, c['net_arch']))}, batch "
                                       f"{c['batch_size']}, {c['gradient_steps']} gradient step per {c['train_freq']} "
-                                      f"vector step{'s' * (c['train_freq'] > 1)}"]
+                                      f"vector step{'s' * (c['train_freq'] > 1)}"
+                                      + (f", {c['control_frequency']:g} Hz" if "control_frequency" in c else "")]
             notes += [f"smoothness {terms[0]:g} / {terms[1]:g}"] if terms else []
             name = f"{algo} ({', '.join(notes)})" if notes else algo
             lines.append(f"| {name} | {r['agv_env']['env_steps_per_s']:,.0f} | {r['pendulum']['env_steps_per_s']:,.0f} "

@@ -553,7 +553,8 @@ def test_bench_train_smoke(tmp_path: Path) -> None:
         assert data["off_policy"][algo]["smoothness"] == (terms if terms[0] or terms[1] else None)
         assert data["off_policy"][algo]["settings"] == {  # timed with the config's own update schedule
             "n_envs": a.n_envs, "net_arch": list(a.net_arch), "batch_size": a.batch_size,
-            "train_freq": a.train_freq, "gradient_steps": a.gradient_steps}
+            "train_freq": a.train_freq, "gradient_steps": a.gradient_steps,
+            "control_frequency": a.env_options.get("control_frequency", 100.0)}  # the recipe's own policy rate
 
 
 @pytest.mark.slow
