@@ -110,18 +110,13 @@ def smoothness(args: Any) -> tuple[float, float, float] | None:
     return terms if terms[0] or terms[1] else None
 
 
-def policy_rate(args: Any) -> float:
-    """The run's policy rate [Hz]: its env_options' ``control_frequency``, else the env default."""
-    from agv_env import default_config
-
-    return float(args.env_options.get("control_frequency", default_config()["control_frequency"]))
-
-
 def settings(args: Any) -> dict[str, Any]:
     """What sets an off-policy run's update cost: recorded with its figures."""
+    from train.trained import policy_rate
+
     return {"n_envs": args.n_envs, "net_arch": list(args.net_arch), "batch_size": args.batch_size,
             "train_freq": args.train_freq, "gradient_steps": args.gradient_steps,
-            "control_frequency": policy_rate(args)}
+            "control_frequency": policy_rate(args.env_options)}
 
 
 def measure_off_policy(args: Any, make_env: Any, steps: int) -> dict[str, Any]:
@@ -160,8 +155,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--batch-size", type=int, default=2048)
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--rollouts", type=int, default=3)
-    p.add_argument("--off-policy-steps", type=int, default=24000,
-                   help="SAC and TD3 env steps timed (0: skip; 4,000 spread 559-744/s for SAC in one day)")
+    # 24,000: two 4,000-step runs gave SAC 559 and 744 env-steps/s on one machine in one day
+    p.add_argument("--off-policy-steps", type=int, default=24000, help="SAC and TD3 env steps timed (0: skip)")
     p.add_argument("--out", default="benchmarks/results")
     args = p.parse_args(argv)
     import gymnasium as gym
@@ -169,6 +164,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     import agv_env  # noqa: F401
     from agv_env.sb3 import TrackingVecEnv
+    from train.trained import policy_rate
 
     ours = measure(lambda: TrackingVecEnv(args.n_envs, full_info=False, scenario="random_road", randomize=True), args)
     pend = measure(lambda: make_vec_env(lambda: gym.make("Pendulum-v1"), n_envs=args.n_envs, seed=0), args)
@@ -178,7 +174,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.off_policy_steps > 0:
         for algo in ("sac", "td3"):
             run = shipped_args(algo)
-            rate = policy_rate(run)  # a step of our env is one decision at the recipe's rate
+            rate = policy_rate(run.env_options)  # a step of our env is one decision at the recipe's rate
             a = measure_off_policy(run, lambda n, hz=rate: TrackingVecEnv(n, full_info=False, scenario="random_road",
                                                                           randomize=True, control_frequency=hz),
                                    args.off_policy_steps)

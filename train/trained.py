@@ -24,7 +24,7 @@ from agv_env.validation import choice
 __all__ = ["ALGORITHMS", "DEFAULT_CONTROL_FREQUENCY", "INFERENCE_THREADS", "POLICIES_DIR", "SHIPPED_ALGOS",
            "SHIPPED_FILES", "TrainedPolicy", "default_policy_modes", "export_policy", "hold_steps",
            "inference_threads", "load_default_policies", "load_default_policy", "load_policy", "policy_dir",
-           "run_args", "saved_algorithm", "shipped_config", "shipped_seeds", "strip_optimizer_state",
+           "policy_rate", "run_args", "saved_algorithm", "shipped_config", "shipped_seeds", "strip_optimizer_state",
            "training_scenarios"]
 
 
@@ -265,7 +265,7 @@ def load_policy(path: str | Path, normalized: bool = True, model_file: str = "mo
         with open(stats_path, "rb") as fh:
             stats = pickle.load(fh)  # VecNormalize pickles itself without its venv
     recorded = run_args(folder)
-    rate = float(recorded.get("env_options", {}).get("control_frequency", DEFAULT_CONTROL_FREQUENCY))
+    rate = policy_rate(recorded.get("env_options"))
     lowpass = None
     if recorded.get("obs_lowpass"):
         from train.lowpass import LowPass
@@ -279,6 +279,12 @@ def load_policy(path: str | Path, normalized: bool = True, model_file: str = "mo
     symmetric = bool(recorded.get("symmetrize", False)) if symmetrize is None else symmetrize
     return TrainedPolicy(model, stats, recorded.get("action_mode", default_mode), lowpass, symmetric, fine,
                          control_frequency=rate, env_frequency=env_frequency)
+
+
+def policy_rate(env_options: dict[str, Any] | None) -> float:
+    """A run's policy rate [Hz] from its ``env_options`` (``args.json`` or a config): their
+    ``control_frequency``, else the envs' default."""
+    return float((env_options or {}).get("control_frequency", DEFAULT_CONTROL_FREQUENCY))
 
 
 def hold_steps(policy_rate: float, env_rate: float) -> int:

@@ -545,7 +545,7 @@ def test_bench_train_smoke(tmp_path: Path) -> None:
     import argparse
 
     from train.learn import args_from_namespace
-    from train.trained import shipped_config
+    from train.trained import DEFAULT_CONTROL_FREQUENCY, shipped_config
 
     for algo in ("sac", "td3"):  # timed with the smoothness terms of its shipped config, if any
         a = args_from_namespace(argparse.Namespace(config=str(shipped_config(algo, "voltage"))))
@@ -554,7 +554,7 @@ def test_bench_train_smoke(tmp_path: Path) -> None:
         assert data["off_policy"][algo]["settings"] == {  # timed with the config's own update schedule
             "n_envs": a.n_envs, "net_arch": list(a.net_arch), "batch_size": a.batch_size,
             "train_freq": a.train_freq, "gradient_steps": a.gradient_steps,
-            "control_frequency": a.env_options.get("control_frequency", 100.0)}  # the recipe's own policy rate
+            "control_frequency": a.env_options.get("control_frequency", DEFAULT_CONTROL_FREQUENCY)}  # its own rate
 
 
 @pytest.mark.slow
