@@ -2,7 +2,7 @@
 
     agv train --scenario random_road circle --total-timesteps 2000000 --seed 0
     agv train --config run.json            # a JSON file of the fields below replaces the flags
-    agv train --config train/configs/sac_25hz_voltage.json --seed 1   # SAC's shipped recipe
+    agv train --config train/configs/sac_25hz_fast_voltage.json --seed 1   # SAC's shipped recipe
     agv train --resume runs/<run>          # continue an interrupted run from its last checkpoint
     agv train --scenario agv_env/Highway-v0 --n-envs 8 --batch-size 256   # a highway-env id
 

@@ -1,5 +1,5 @@
 # rl-baselines3-zoo hyperparameters of SAC for the agv_env ids: those of the shipped voltage recipe
-# (train/configs/sac_25hz_voltage.json, see docs/training.md), its env under agv_env/Tracking-v0
+# (train/configs/sac_25hz_fast_voltage.json, see docs/training.md), its env under agv_env/Tracking-v0
 # and its hyperparameters alone on agv_env/RandomRoad-v0, both at the recipe's 25 Hz policy rate
 # (control_frequency; gamma 0.96 is a 1 s horizon at that rate). tests/cli/test_zoo_hyperparams.py checks
 # them against the config. Three of the recipe's fields have no zoo key, so a zoo run trains and acts
@@ -15,7 +15,8 @@ agv_env/RandomRoad-v0: &agv-defaults
   policy: 'MlpPolicy'
   # observations normalized, rewards not (a replay buffer would mix differently scaled rewards)
   normalize: "{'norm_obs': True, 'norm_reward': False}"
-  learning_rate: !!float 3e-4
+  # linear from 6e-4 to 0 (a mean of 3e-4)
+  learning_rate: lin_6e-4
   buffer_size: 300000
   learning_starts: 10000
   batch_size: 256
@@ -24,7 +25,7 @@ agv_env/RandomRoad-v0: &agv-defaults
   tau: 0.005
   gamma: 0.96
   ent_coef: 'auto'
-  policy_kwargs: "dict(net_arch=[256, 256])"
+  policy_kwargs: "dict(net_arch=[128, 128])"
   env_kwargs:
     randomize: true
     control_frequency: 25.0
