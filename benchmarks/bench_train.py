@@ -164,7 +164,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     import agv_env  # noqa: F401
     from agv_env.sb3 import TrackingVecEnv
-    from train.trained import policy_rate
 
     ours = measure(lambda: TrackingVecEnv(args.n_envs, full_info=False, scenario="random_road", randomize=True), args)
     pend = measure(lambda: make_vec_env(lambda: gym.make("Pendulum-v1"), n_envs=args.n_envs, seed=0), args)
@@ -174,14 +173,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.off_policy_steps > 0:
         for algo in ("sac", "td3"):
             run = shipped_args(algo)
-            rate = policy_rate(run.env_options)  # a step of our env is one decision at the recipe's rate
+            conf = settings(run)
+            rate = conf["control_frequency"]  # a step of our env is one decision at the recipe's rate
             a = measure_off_policy(run, lambda n, hz=rate: TrackingVecEnv(n, full_info=False, scenario="random_road",
                                                                           randomize=True, control_frequency=hz),
                                    args.off_policy_steps)
             b = measure_off_policy(run, lambda n: make_vec_env(lambda: gym.make("Pendulum-v1"), n_envs=n, seed=0),
                                    args.off_policy_steps)
             result["off_policy"][algo] = {"agv_env": a, "pendulum": b, "smoothness": smoothness(run),
-                                          "settings": settings(run),
+                                          "settings": conf,
                                           "ratio": a["env_steps_per_s"] / b["env_steps_per_s"]}
     print(render_table(result))
     path = Path(args.out) / "bench_train.json"
