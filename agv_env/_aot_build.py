@@ -23,11 +23,13 @@ SIGNATURES = {
             "f8[:, :], b1[:, :])",
     # build_road(u, args, duration, out) -> speed cap
     "build_road": "f8(f8[:], f8[:], f8, f8[:, :])",
+    # _build_roads_impl(u, args, duration, bank, offsets, rows)
+    "build_roads": "void(f8[:, :], f8[:], f8, f8[:, :], i8[:], i8)",
 }
 
 
 def compile_module(output_dir: Path, output_file: str | None = None) -> Path:
-    """Compile ``step``, ``init``, ``build_road`` and ``stamp`` (the kernel sources' digest,
+    """Compile ``step``, ``init``, ``build_road``, ``build_roads`` and ``stamp`` (the kernel sources' digest,
     :func:`agv_env._backend.source_stamp`) into ``output_dir``; returns the file written.
 
     :param output_file: the file name, by default the platform's extension name of ``_aot``
@@ -45,6 +47,7 @@ def compile_module(output_dir: Path, output_file: str | None = None) -> Path:
     cc.export("step", SIGNATURES["step"])(K._step_impl)
     cc.export("init", SIGNATURES["init"])(K._init_impl)
     cc.export("build_road", SIGNATURES["build_road"])(K.build_road.py_func)
+    cc.export("build_roads", SIGNATURES["build_roads"])(K._build_roads_impl)
     namespace = {"STAMP": _backend.source_stamp(Path(K.__file__).parent)}
     exec("def stamp():\n    return STAMP\n", namespace)  # a compile-time constant of the module
     cc.export("stamp", "i8()")(namespace["stamp"])

@@ -51,11 +51,12 @@ __all__ = ["AOT_MODULE", "CHOICES", "ENV_VAR", "KERNEL_SOURCES", "SERIAL_MAX_ENV
 
 
 class Kernels(NamedTuple):
-    """The three entry points of :mod:`agv_env._kernels` and how they were compiled."""
+    """The entry points of :mod:`agv_env._kernels` and how they were compiled."""
 
     step: Callable[..., int]  #: _kernels.step_serial / step_parallel
     init: Callable[..., None]  #: _kernels.init_rows
     build_road: Callable[..., float]  #: _kernels.build_road
+    build_roads: Callable[..., None]  #: _kernels.build_roads_serial / build_roads_parallel
     origin: str  #: "aot" or "jit"
 
 
@@ -126,7 +127,7 @@ def kernels(parallel: bool) -> Kernels:
         use, why = aot_status()
         if use:
             m = _aot()[0]
-            return Kernels(m.step, m.init, m.build_road, "aot")
+            return Kernels(m.step, m.init, m.build_road, m.build_roads, "aot")
         if _choice() == "aot":
             raise RuntimeError(f"{ENV_VAR}=aot, but the ahead-of-time kernels cannot be used: {why}")
     from agv_env.jitcache import clear_stale
@@ -135,5 +136,6 @@ def kernels(parallel: bool) -> Kernels:
     clear_stale(folder, [folder / name for name in KERNEL_SOURCES])  # before numba loads any cached kernel
     from agv_env import _kernels as K  # imports numba
 
-    return Kernels(K.step_parallel if parallel else K.step_serial, K.init_rows, K.build_road, "jit")
+    return Kernels(K.step_parallel if parallel else K.step_serial, K.init_rows, K.build_road,
+                   K.build_roads_parallel if parallel else K.build_roads_serial, "jit")
 

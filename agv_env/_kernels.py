@@ -59,6 +59,7 @@ from agv_env.layout import (
     C_SLIP_TAN,
     C_TYRE,
     C_W0,
+    C_WARM,
     C_WINDOW,
     M_CORRIDOR,
     M_DT,
@@ -659,6 +660,27 @@ def observe_one(i, S, bank, meta, cfg, obs, out):  # type: ignore[no-untyped-def
     return e_lat
 
 
+@_jit
+def warm_tables(S, bank, meta, cfg, lo, m, scratch):  # type: ignore[no-untyped-def]
+    """Load the table rows that :func:`observe_one` will read for vehicles lo .. lo + m - 1
+    (around the last projection, and the preview rows from the next step's base), before their
+    physics. With a table per vehicle (roads) those rows are cache misses; loaded here, all of a
+    block's misses overlap, where the projection would wait for them one after another. Changes
+    nothing: the sum goes into ``scratch[0]``, which the motors overwrite before reading it."""
+    acc = 0.0
+    for i in range(lo, lo + m):
+        off = int(meta[i, M_OFF])
+        last = int(meta[i, M_LEN]) - 1
+        dt_ref = meta[i, M_DT]
+        k = min(max(int(S[i, S_IDX]), 0), last - 1)
+        acc += bank[off + k, R_X] + bank[off + k + 1, R_X]
+        base = (S[i, S_K] + 1.0) * cfg[C_DTCTRL] / dt_ref if meta[i, M_TIMING] == TIMING_TIME else float(k)
+        for j in range(N_PREVIEW):
+            q = min(max(int(base + cfg[C_PREVIEW + j] / dt_ref), 0), last - 1)
+            acc += bank[off + q, R_KAPPA] + bank[off + q + 1, R_KAPPA]
+    scratch[0] = acc
+
+
 # ---------------------------------------------------------------------------------------------
 # One control step for a block of vehicles
 # ---------------------------------------------------------------------------------------------
@@ -817,6 +839,8 @@ def _step_impl(state, params, bank, meta, cfg, action, skip, obs, out, flags):  
         dst = scratch[BODY_ROWS * BLOCK:2 * BODY_ROWS * BLOCK]
         mx = scratch[2 * BODY_ROWS * BLOCK:(2 * BODY_ROWS + MOTOR_ROWS) * BLOCK]
         my = scratch[(2 * BODY_ROWS + MOTOR_ROWS) * BLOCK:]
+        if cfg[C_WARM] == 1.0:
+            warm_tables(state, bank, meta, cfg, lo, m, my)
         advance_block(state, params, cfg, action, skip, lo, m, src, dst, mx, my)
         for i in range(lo, lo + m):
             if not skip[i]:
@@ -979,6 +1003,15 @@ def build_road(u, args, duration, out):  # type: ignore[no-untyped-def]
     return v_cap
 
 
+def _build_roads_impl(u, args, duration, bank, offsets, rows):  # type: ignore[no-untyped-def]
+    """:func:`build_road` for several vehicles at once: road k from the draws ``u[k]`` into rows
+    ``offsets[k]`` .. ``offsets[k] + rows - 1`` of the bank (the vehicles' slots). With prange the
+    roads are shared among the threads: a vector env's autoreset builds its new roads together."""
+    for k in prange(offsets.shape[0]):
+        off = offsets[k]
+        build_road(u[k], args, duration, bank[off:off + rows])
+
+
 def _renamed(f, name):  # type: ignore[no-untyped-def]
     """A copy of function ``f`` under another name: numba caches by qualified name, and the
     serial and parallel compilations of one source must not share a cache entry."""
@@ -991,8 +1024,11 @@ step_serial = njit(cache=True, nogil=True, error_model="numpy")(_step_impl)
 step_parallel = njit(cache=True, nogil=True, error_model="numpy", parallel=True)(
     _renamed(_step_impl, "_step_impl_parallel"))
 init_rows = njit(cache=True, nogil=True, error_model="numpy")(_init_impl)
+build_roads_serial = njit(cache=True, nogil=True, error_model="numpy")(_build_roads_impl)
+build_roads_parallel = njit(cache=True, nogil=True, error_model="numpy", parallel=True)(
+    _renamed(_build_roads_impl, "_build_roads_impl_parallel"))
 
 __all__ = [
-    "body_derivatives", "init_rows",
+    "body_derivatives", "build_roads_parallel", "build_roads_serial", "init_rows",
     "step_parallel", "step_serial",
 ]

@@ -132,6 +132,7 @@ class TrackingCore:
         c[L.C_DTCTRL] = dt_ctrl
         c[L.C_HSTEPS] = horizon_steps
         c[L.C_WINDOW] = 200
+        c[L.C_WARM] = 1.0 if any(e is None for e in entries) else 0.0
         for k, name in enumerate(L.REWARD_TERMS):
             c[L.C_W0 + k] = cfg["reward_weights"][name]
         for k, name in enumerate(L.SCALED_TERMS):
@@ -263,6 +264,8 @@ class TrackingCore:
         else:
             multi = len(self.scenarios) > 1
             new_params: list[VehicleParams] = []
+            road_draws = np.empty((len(rows), N_DRAWS))
+            road_rows: list[int] = []  # the vehicles that draw a new road, built together below
             for k, rng in enumerate(rngs):  # each vehicle draws from its own generator only
                 row = int(rows[k])
                 if multi:
@@ -270,7 +273,8 @@ class TrackingCore:
                     scen = int(np.searchsorted(self._cum_weights, pick, side="right"))
                     self.meta[row] = self._entry(min(scen, len(self.scenarios) - 1), row)
                 if self.road_args is not None and self._entries[int(self.meta[row, L.M_SCEN])] is None:  # a new road
-                    self.kernels.build_road(rng.random(N_DRAWS), self.road_args, self.duration, self.table(row))
+                    rng.random(out=road_draws[len(road_rows)])
+                    road_rows.append(row)
                 if ranges:
                     draws: dict[str, Any] = {key: float(rng.uniform(lo, hi)) for key, (lo, hi) in ranges.items()}
                     p = dataclasses.replace(self.nominal[row], **draws)
@@ -279,6 +283,10 @@ class TrackingCore:
                 rng.random(out=unit[k])
             if ranges:
                 self.P[rows] = pack_params(new_params, self.dt_sim)
+            if road_rows:
+                offsets = self.meta[road_rows, L.M_OFF].astype(np.int64)
+                self.kernels.build_roads(road_draws[:len(road_rows)], self.road_args, self.duration, self.bank,
+                                         offsets, self.road_rows)
         self.kernels.init(self.S, self.P, self.bank, self.meta, self.kernel_config, rows, unit, self.initial_noise,
                           fixed, self.obs, self.out, self.flags)
 

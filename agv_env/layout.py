@@ -160,7 +160,10 @@ C_MIN_SPEED = C_SLIP_TAN + 1  # stall below this x the reference speed [-] (-inf
 C_LANES = C_MIN_SPEED + 1  # vehicles per block of the step, at most BLOCK [-] (a load balance, no result)
 C_SCALE0 = C_LANES + 1  # the reward scales from here, in SCALED_TERMS order [m, rad, m/s]
 C_SHAPE0 = C_SCALE0 + len(SCALED_TERMS)  # their shapes (SHAPE_*), in the same order
-N_CONFIG = C_SHAPE0 + len(SCALED_TERMS)
+# 1 where vehicles track tables of their own (roads, external paths): the step then loads each
+# block's table rows before its physics, so the projection finds them in cache (speed, no result)
+C_WARM = C_SHAPE0 + len(SCALED_TERMS)
+N_CONFIG = C_WARM + 1
 # the step's largest block of vehicles: its body loop is the one the compiler vectorizes, and a
 # block's scratch (a few kB) stays in the L1 cache
 BLOCK = 64

@@ -322,7 +322,7 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
         core.step(actions, done)
         if done.any():
             rows = np.flatnonzero(done)
-            core.reset_rows(rows, [self._rngs[i] for i in rows])
+            core.reset_rows(rows, [self._rngs[i] for i in rows.tolist()])
         rewards = core.reward.copy()
         terminated = core.flags[:, 0].copy()
         truncated = core.flags[:, 1].copy()

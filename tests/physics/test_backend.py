@@ -119,6 +119,55 @@ def test_aot_road_builder_equals_jit() -> None:
         np.testing.assert_array_equal(a, b)
 
 
+def _batched_roads(build_roads, core, u, slots):  # type: ignore[no-untyped-def]
+    bank = np.zeros_like(core.bank)
+    build_roads(u, core.road_args, core.duration, bank, (core._road_base + slots * core.road_rows).astype(np.int64),
+                core.road_rows)
+    return bank
+
+
+def test_batched_road_builders_equal_one_road_at_a_time() -> None:
+    """An autoreset builds its new roads in one call (in parallel in a vector env): each road is
+    the one build_road makes from the same draws, in its own slot, and the other slots are
+    untouched."""
+    from agv_env import _kernels as K
+
+    core = _vector_core("voltage", n=12)
+    rng = np.random.default_rng(3)
+    slots = np.array([7, 0, 11, 3, 4])  # not in order, and not every slot
+    u = rng.random((len(slots), K.R.N_DRAWS))
+    expected = np.zeros_like(core.bank)
+    for k, slot in enumerate(slots):
+        off = core._road_base + slot * core.road_rows
+        K.build_road(u[k], core.road_args, core.duration, expected[off:off + core.road_rows])
+    assert np.abs(expected).max() > 1.0
+    for build_roads in (K.build_roads_serial, K.build_roads_parallel):
+        np.testing.assert_array_equal(_batched_roads(build_roads, core, u, slots), expected)
+    if USABLE:
+        from agv_env import _aot
+
+        np.testing.assert_array_equal(_batched_roads(_aot.build_roads, core, u, slots), expected)
+
+
+def test_warming_the_tables_changes_nothing() -> None:
+    """The step loads each block's table rows before its physics where vehicles have tables of
+    their own (C_WARM): a speed-up only, so the same steps without it give the same bits."""
+    from agv_env import layout as L
+
+    assert gym.make_vec("agv_env/SineHeading-v0", num_envs=12).unwrapped.core.kernel_config[L.C_WARM] == 0.0
+    envs = [gym.make_vec("agv_env/RandomRoad-v0", num_envs=12) for _ in range(2)]
+    assert envs[0].unwrapped.core.kernel_config[L.C_WARM] == 1.0
+    envs[1].unwrapped.core.kernel_config[L.C_WARM] = 0.0
+    actions = np.random.default_rng(2).uniform(-1, 1, (120, 12, 2))
+    for e in envs:
+        e.reset(seed=4)
+    for a in actions:
+        got = [e.step(a) for e in envs]
+        for x, y in zip(got[0][:4], got[1][:4]):
+            np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(envs[0].unwrapped.core.S, envs[1].unwrapped.core.S)
+
+
 @needs_aot
 @pytest.mark.parametrize("env_id", ["agv_env/SineHeading-v0", "agv_env/RandomRoad-v0"])
 def test_single_env_same_episodes_with_either_kernels(env_id: str, monkeypatch: pytest.MonkeyPatch) -> None:

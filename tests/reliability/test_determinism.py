@@ -90,6 +90,37 @@ def test_make_vec_modes_agree_with_single_envs(env_id: str, modes: tuple[str, ..
         np.testing.assert_array_equal(np.stack(got, axis=1), expected, err_msg=mode)
 
 
+def test_parallel_vector_env_with_autoresets_agrees_with_single_envs() -> None:
+    """More than SERIAL_MAX_ENVS sub-envs (the parallel kernels), short episodes: every sub-env's
+    autoresets draw and build new roads (several in one call, shared among the threads), and each
+    sub-env still follows a single env of its seed that resets itself, bit for bit."""
+    from agv_env._backend import SERIAL_MAX_ENVS
+
+    n, steps, kwargs = SERIAL_MAX_ENVS + 4, 130, {"randomize": True, "horizon": 0.4}
+    actions = np.random.default_rng(8).uniform(-0.4, 0.4, (steps, n, 2)).astype(np.float32)
+    envs = gym.make_vec("agv_env/RandomRoad-v0", num_envs=n, **kwargs)
+    assert envs.unwrapped.core.kernels.origin == "jit"
+    obs, _ = envs.reset(seed=5)
+    got, ends = [obs], 0
+    for k in range(steps):
+        obs, _, te, tr, _ = envs.step(actions[k])
+        got.append(obs)
+        ends += int(np.sum(te | tr))
+    assert ends >= 2 * n
+    for i in range(n):
+        env = gym.make("agv_env/RandomRoad-v0", **kwargs)
+        expected, done = [env.reset(seed=5 + i)[0]], False
+        for k in range(steps):
+            if done:
+                expected.append(env.reset()[0])
+                done = False
+            else:
+                o, _, te, tr, _ = env.step(actions[k, i])
+                expected.append(o)
+                done = te or tr
+        np.testing.assert_array_equal(np.stack(got)[:, i], np.stack(expected), err_msg=f"sub-env {i}")
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("env_id", ["agv_env/RandomRoad-v0", "agv_env/Racetrack-v0"])
 def test_sb3_subproc_vec_env_agrees_with_single_envs(env_id: str) -> None:
