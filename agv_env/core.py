@@ -152,11 +152,8 @@ class TrackingCore:
             else pack_params(self.nominal, self.dt_sim)
         self.env_params: list[VehicleParams] = list(self.nominal)
         self.S = np.zeros((n, L.N_STATE))
-        self.obs = np.zeros((n, L.N_OBS), dtype=np.float32)
-        self.out = np.zeros((n, L.N_OUT))  # info fields, reward terms, reward
-        self.info = self.out[:, :L.N_INFO]
-        self.rew = self.out[:, L.OUT_REWARD0:L.OUT_REWARD]
-        self.reward = self.out[:, L.OUT_REWARD]
+        # info fields, reward terms, reward and termination code: out; obs, the observations
+        self._use_outputs(np.zeros((n, L.N_OBS), dtype=np.float32), np.zeros((n, L.N_OUT)))
         self.flags = np.zeros((n, 2), dtype=np.bool_)
         self.no_skip = np.zeros(n, dtype=np.bool_)
         self.kernels = core_kernels(n)
@@ -177,9 +174,20 @@ class TrackingCore:
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self.kernels = core_kernels(self.num_envs)
-        self.info = self.out[:, :L.N_INFO]
-        self.rew = self.out[:, L.OUT_REWARD0:L.OUT_REWARD]
-        self.reward = self.out[:, L.OUT_REWARD]
+        self._use_outputs(self.obs, self.out)
+
+    def _use_outputs(self, obs: np.ndarray, out: np.ndarray) -> None:
+        """Make ``obs`` and ``out`` the core's output arrays (``info``, ``rew`` and ``reward``
+        are views into ``out``)."""
+        self.obs, self.out = obs, out
+        self.info = out[:, :L.N_INFO]
+        self.rew = out[:, L.OUT_REWARD0:L.OUT_REWARD]
+        self.reward = out[:, L.OUT_REWARD]
+
+    def detach_outputs(self) -> None:
+        """Give the core copies of its output arrays to write from now on, so that the arrays
+        handed out so far are never written again (a vector env returns them without copying)."""
+        self._use_outputs(self.obs.copy(), self.out.copy())
 
     def _entry(self, k: int, row: int) -> np.ndarray:
         """Meta row of scenario k for vehicle ``row`` (its road slot for procedural roads)."""
@@ -305,10 +313,13 @@ class TrackingCore:
         return str(_REASONS[int(self.out[row, L.OUT_TERMINATION])])
 
     # -- step -----------------------------------------------------------------------------------
-    def step(self, actions: np.ndarray, skip: np.ndarray | None = None) -> None:
+    def step(self, actions: np.ndarray, skip: np.ndarray | None = None, fresh: bool = False) -> None:
         """Advance every vehicle not in ``skip`` by one control period.
 
         :param actions: (N, 2) normalized actions; finite values outside [-1, 1] are clipped
+        :param fresh: write the step's outputs into new ``obs`` and ``out`` arrays (the rows of
+            ``skip`` carried over), as :meth:`detach_outputs` would but without copying the rows
+            the step writes anyway; the old arrays are kept if the step raises
         :raises ValueError: on a wrong shape or a non-finite action (nothing is stepped)
         """
         a = np.asarray(actions, dtype=np.float64)
@@ -317,11 +328,19 @@ class TrackingCore:
                 raise ValueError(f"action must have shape {(self.num_envs, 2) if self.num_envs > 1 else (2,)}, "
                                  f"got {np.shape(actions)}")
             a = a.reshape(self.num_envs, 2)
+        obs, out = self.obs, self.out
+        if fresh:  # the kernel writes every row it steps: only the skipped rows are carried over
+            obs, out = np.empty_like(obs), np.empty_like(out)
+            if skip is not None and skip.any():
+                rows = np.flatnonzero(skip)
+                obs[rows], out[rows] = self.obs[rows], self.out[rows]
         bad = self.kernels.step(self.S, self.P, self.bank, self.meta, self.kernel_config, a,
-                                self.no_skip if skip is None else skip, self.obs, self.out, self.flags)
+                                self.no_skip if skip is None else skip, obs, out, self.flags)
         if bad >= 0:
             raise ValueError(f"action {a[bad].tolist()} of env {bad} is not finite; actions must be "
                              "finite (values outside [-1, 1] are clipped); nothing was stepped")
+        if fresh:
+            self._use_outputs(obs, out)
 
 
 def core_kernels(num_envs: int) -> _backend.Kernels:

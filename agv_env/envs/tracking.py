@@ -307,6 +307,7 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
         self._rngs = batch_rngs(seed, self.num_envs, self._rngs)
+        self.core.detach_outputs()  # the arrays returned before stay as they were
         self.core.reset_rows(np.arange(self.num_envs), self._rngs, options)
         self._autoreset[:] = False
         self._trail = []
@@ -319,7 +320,7 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
             raise gym.error.ResetNeeded("call reset() before step()")
         core = self.core
         done = self._autoreset
-        core.step(actions, done)
+        core.step(actions, done, fresh=True)  # new output arrays: returned below without a copy
         if done.any():
             rows = np.flatnonzero(done)
             core.reset_rows(rows, [self._rngs[i] for i in rows.tolist()])
@@ -338,14 +339,16 @@ class TrackingVectorEnv(_CoreOwner, VectorEnv[np.ndarray, np.ndarray, np.ndarray
         return self._observations(), rewards, terminated, truncated, infos
 
     def _observations(self) -> np.ndarray:
-        obs = self.core.obs.copy()
+        # the core writes its next step into new arrays (step(fresh=True), detach_outputs): these
+        # are never written again, so they go out without a copy
+        obs = self.core.obs
         if self._noise is not None:
-            obs += self.np_random.normal(0.0, self._noise, size=obs.shape).astype(np.float32)
+            obs = obs + self.np_random.normal(0.0, self._noise, size=obs.shape).astype(np.float32)
             np.clip(obs, self.core.obs_low, self.core.obs_high, out=obs)
         return obs
 
     def _infos(self) -> dict[str, Any]:
-        snap = self.core.out.copy()  # one contiguous copy; the fields are views into it
+        snap = self.core.out  # never written again (see _observations); the fields are views into it
         infos: dict[str, Any] = {}
         for k, name in enumerate(L.INFO_FIELDS):
             infos[name] = snap[:, k]

@@ -88,6 +88,40 @@ def test_non_finite_action_raises_and_steps_nothing(bad: float) -> None:
     np.testing.assert_array_equal(env.unwrapped.core.S, before)
 
 
+@pytest.mark.parametrize("obs_noise", [None, {"speed": 0.1}])
+def test_vector_env_never_writes_what_it_returned(obs_noise: dict | None) -> None:
+    """The vector env hands out its observations and info arrays without a copy (the core writes
+    each step into new arrays): what a step or reset returned stays as it was through later
+    steps, autoresets, a failed step and a new reset, and the failed step keeps the outputs."""
+    n = 12
+    envs = gym.make_vec("agv_env/SineHeading-v0", num_envs=n, horizon=0.3, obs_noise=obs_noise)
+    kept = [envs.reset(seed=1)]
+    frozen = [(o.copy(), {k: v.copy() for k, v in i.items() if k != "rewards"}) for o, i in kept]
+    actions = np.random.default_rng(0).uniform(-1, 1, (80, n, 2)).astype(np.float32)
+    ends = 0
+    for k, a in enumerate(actions):
+        obs, _, te, tr, info = envs.step(a)
+        ends += int(np.sum(te | tr))
+        if k % 7 == 0 or k == len(actions) - 1:
+            kept.append((obs, info))
+            frozen.append((obs.copy(), {key: v.copy() for key, v in info.items() if key != "rewards"}))
+    assert ends >= 2 * n  # the 0.3 s episodes ended and reset along the way
+    core = envs.unwrapped.core
+    before = core.obs.copy(), core.out.copy()
+    bad = actions[0].copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(ValueError, match="not finite"):
+        envs.step(bad)
+    np.testing.assert_array_equal(core.obs, before[0])
+    np.testing.assert_array_equal(core.out, before[1])
+    envs.reset(seed=2)
+    envs.step(actions[0])
+    for (obs, info), (obs0, info0) in zip(kept, frozen):
+        np.testing.assert_array_equal(obs, obs0)
+        for key, v in info0.items():
+            np.testing.assert_array_equal(info[key], v, err_msg=key)
+
+
 def test_out_of_range_action_is_clipped() -> None:
     a = gym.make("agv_env/SineHeading-v0", action_mode="ideal")
     b = gym.make("agv_env/SineHeading-v0", action_mode="ideal")
