@@ -243,7 +243,7 @@ class TrackingEnv(_CoreOwner, gym.Env[np.ndarray, np.ndarray]):
         values = core.out[0].tolist()
         info = info_dict(values)
         terminated, truncated = core.flags[0].tolist()
-        info["termination"] = core.termination(0)  # "" unless terminated
+        info["termination"] = core.termination(0) if terminated else ""  # the code is 0 unless terminated
         if self.render_mode is not None:
             self._record()
             if self.render_mode == "human":
