@@ -583,6 +583,15 @@ def project(bank, off, last, x, y, start, window):  # type: ignore[no-untyped-de
 
 
 @_inline
+def ref_base(meta, cfg, i, steps, f):  # type: ignore[no-untyped-def]
+    """Fractional table index of vehicle i's reference point ``steps`` control steps after its
+    reset: from its clock for time-timed references, else its projection ``f``."""
+    if meta[i, M_TIMING] == TIMING_TIME:
+        return steps * cfg[C_DTCTRL] / meta[i, M_DT]
+    return f
+
+
+@_inline
 def wrap_angle(a):  # type: ignore[no-untyped-def]
     """Wrap to [-pi, pi)."""
     return a - TWO_PI * math.floor((a + math.pi) * INV_TWO_PI)
@@ -607,10 +616,7 @@ def observe_one(i, S, bank, meta, cfg, obs, out):  # type: ignore[no-untyped-def
     psip = lerp(bank, off, jp, ap, R_PSI)
     sp, cp = VM.sincos(psip)
     e_lat = -sp * (xp - x) + cp * (yp - y)
-    if meta[i, M_TIMING] == TIMING_TIME:
-        base = S[i, S_K] * cfg[C_DTCTRL] / dt_ref
-    else:
-        base = f
+    base = ref_base(meta, cfg, i, S[i, S_K], f)
     jb, ab = ref_index(last, base)
     psid = lerp(bank, off, jb, ab, R_PSI)
     vd = lerp(bank, off, jb, ab, R_V)
@@ -671,12 +677,11 @@ def warm_tables(S, bank, meta, cfg, lo, m, scratch):  # type: ignore[no-untyped-
     for i in range(lo, lo + m):
         off = int(meta[i, M_OFF])
         last = int(meta[i, M_LEN]) - 1
-        dt_ref = meta[i, M_DT]
-        k = min(max(int(S[i, S_IDX]), 0), last - 1)
+        k, _ = ref_index(last, S[i, S_IDX])
         acc += bank[off + k, R_X] + bank[off + k + 1, R_X]
-        base = (S[i, S_K] + 1.0) * cfg[C_DTCTRL] / dt_ref if meta[i, M_TIMING] == TIMING_TIME else float(k)
+        base = ref_base(meta, cfg, i, S[i, S_K] + 1.0, S[i, S_IDX])  # the step counts itself first
         for j in range(N_PREVIEW):
-            q = min(max(int(base + cfg[C_PREVIEW + j] / dt_ref), 0), last - 1)
+            q, _ = ref_index(last, base + cfg[C_PREVIEW + j] / meta[i, M_DT])
             acc += bank[off + q, R_KAPPA] + bank[off + q + 1, R_KAPPA]
     scratch[0] = acc
 

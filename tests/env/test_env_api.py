@@ -95,8 +95,12 @@ def test_vector_env_never_writes_what_it_returned(obs_noise: dict | None) -> Non
     steps, autoresets, a failed step and a new reset, and the failed step keeps the outputs."""
     n = 12
     envs = gym.make_vec("agv_env/SineHeading-v0", num_envs=n, horizon=0.3, obs_noise=obs_noise)
+
+    def snapshot(obs: np.ndarray, info: dict) -> tuple[np.ndarray, dict]:
+        return obs.copy(), {key: v.copy() for key, v in info.items() if key != "rewards"}
+
     kept = [envs.reset(seed=1)]
-    frozen = [(o.copy(), {k: v.copy() for k, v in i.items() if k != "rewards"}) for o, i in kept]
+    frozen = [snapshot(*kept[0])]
     actions = np.random.default_rng(0).uniform(-1, 1, (80, n, 2)).astype(np.float32)
     ends = 0
     for k, a in enumerate(actions):
@@ -104,7 +108,7 @@ def test_vector_env_never_writes_what_it_returned(obs_noise: dict | None) -> Non
         ends += int(np.sum(te | tr))
         if k % 7 == 0 or k == len(actions) - 1:
             kept.append((obs, info))
-            frozen.append((obs.copy(), {key: v.copy() for key, v in info.items() if key != "rewards"}))
+            frozen.append(snapshot(obs, info))
     assert ends >= 2 * n  # the 0.3 s episodes ended and reset along the way
     core = envs.unwrapped.core
     before = core.obs.copy(), core.out.copy()
